@@ -1,0 +1,1 @@
+"""Subcommands of ``bbt``, one module each (discovered by ``app.cli``)."""

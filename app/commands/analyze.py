@@ -1,0 +1,79 @@
+"""``bbt analyze VIDEO --hand left|right [--pitch DEG] [--out DIR]``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from app.config import get_settings
+
+if TYPE_CHECKING:
+    from worker.pipeline.analysis import AnalysisParams, Calibration
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("analyze", help="video -> world-aligned joint angles")
+    p.add_argument("video", type=Path)
+    p.add_argument("--hand", required=True, choices=("left", "right"), help="the hand tested")
+    p.add_argument("--pitch", type=float, default=None, help="camera pitch in degrees (down +)")
+    p.add_argument("--roll", type=float, default=0.0, help="camera roll in degrees")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: VIDEO.bbt/)")
+    p.add_argument("--backend", default=None, help="pose backend (default: settings)")
+    p.add_argument("--workers", type=int, default=None, help="pose processes (0 = per core)")
+    p.set_defaults(func=run)
+
+
+def analysis_params(args: argparse.Namespace) -> AnalysisParams:
+    from worker.pipeline.analysis import AnalysisParams
+    from worker.pipeline.video import VideoParams
+
+    s = get_settings()
+    return AnalysisParams(
+        video=VideoParams(min_duration_s=s.min_video_seconds, max_duration_s=s.max_video_seconds),
+        backend=args.backend or s.pose_backend,
+        workers=s.pose_workers if args.workers is None else args.workers,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from worker.pipeline import analysis, artifacts
+
+    out = args.out or args.video.with_suffix(".bbt")
+    calibration = resolve_calibration(args)
+    bar = tqdm(total=100, desc="analysing", unit="%", file=sys.stderr, leave=True,
+               bar_format="{desc:<18} {bar} {n_fmt}% [{elapsed}<{remaining}]")  # fmt: skip
+
+    def progress(stage: str, frac: float) -> None:
+        bar.set_description_str(stage)
+        bar.n = round(frac * 100)
+        bar.refresh()
+
+    try:
+        result = analysis.analyze(
+            args.video,
+            args.hand,
+            analysis_params(args),
+            calibration,
+            progress,
+        )
+    finally:
+        bar.close()
+    artifacts.write_analysis(result, out)
+    valid = int(result.angles.valid.sum())
+    print(f"wrote {out}  ({valid}/{len(result.angles.valid)} frames tracked)")
+    for w in result.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    return 0
+
+
+def resolve_calibration(args: argparse.Namespace) -> Calibration:
+    """--pitch wins; otherwise uncalibrated (automatic calibration plugs in here)."""
+    from worker.pipeline.analysis import Calibration
+
+    if args.pitch is not None:
+        return Calibration(pitch_deg=args.pitch, roll_deg=args.roll, method="given", confidence=1.0)
+    return Calibration(pitch_deg=None)

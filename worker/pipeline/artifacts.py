@@ -1,0 +1,173 @@
+"""The analysis folder: what `bbt analyze` (and `bbt synth`) write, and how to read it back.
+
+angles.csv      time_s, valid, then the 18 angles as <name>_deg (ANGLE_NAMES order)
+keypoints.npz   camera-frame and gravity-aligned 3D keypoints, 2D keypoints, scores
+summary.json    media facts, backend + versions, calibration, frame counts, per-angle
+                median and range, warnings; "synthetic": true for generated data
+overlays/       a few PNG frames with skeleton and hand drawn; angles.png, the time series
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from worker.pipeline.kinematics import ANGLE_NAMES, Angles
+from worker.pipeline.pose.base import BODY_JOINTS, HAND_JOINTS, PoseSequence
+
+SCHEMA = "bbt-analysis/1"
+ANGLES_CSV = "angles.csv"
+KEYPOINTS_NPZ = "keypoints.npz"
+SUMMARY_JSON = "summary.json"
+CSV_COLUMNS = ("time_s", "valid", *(f"{n}_deg" for n in ANGLE_NAMES))
+
+
+def write_angles_csv(path: Path, angles: Angles) -> None:
+    with path.open("w", newline="") as fh:
+        out = csv.writer(fh)
+        out.writerow(CSV_COLUMNS)
+        for t, ok, row in zip(angles.times_s, angles.valid, angles.values, strict=True):
+            out.writerow(
+                [f"{t:.4f}", int(bool(ok)), *("" if np.isnan(v) else f"{v:.3f}" for v in row)]
+            )
+
+
+def write_keypoints(path: Path, pose: PoseSequence, angles: Angles) -> None:
+    np.savez_compressed(
+        path,
+        times_s=pose.times_s,
+        valid=angles.valid,
+        body_joints=np.array(BODY_JOINTS),
+        hand_joints=np.array(HAND_JOINTS),
+        body_camera=pose.body_world,
+        body_image=pose.body_image,
+        body_visibility=pose.body_visibility,
+        hand_camera=pose.hand_world,
+        hand_image=pose.hand_image,
+        hand_score=pose.hand_score,
+        body_world=angles.world_body,
+        hand_world=angles.world_hand,
+        pitch_deg=angles.pitch_deg,
+        roll_deg=angles.roll_deg,
+    )
+
+
+def angle_stats(angles: Angles) -> dict[str, dict[str, float | None]]:
+    """Per-angle median, min and max over valid frames (None when no frame is valid)."""
+    out: dict[str, dict[str, float | None]] = {}
+    ok = angles.values[angles.valid]
+    for i, name in enumerate(ANGLE_NAMES):
+        col = ok[:, i] if len(ok) else np.array([])
+        out[name] = (
+            {"median": round(float(np.median(col)), 2), "min": round(float(col.min()), 2),
+             "max": round(float(col.max()), 2)}
+            if len(col) else {"median": None, "min": None, "max": None}
+        )  # fmt: skip
+    return out
+
+
+def write_summary(path: Path, summary: dict[str, Any]) -> None:
+    path.write_text(json.dumps({"schema": SCHEMA, **summary}, indent=2, default=_json_default))
+
+
+def _json_default(obj: object) -> object:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"cannot serialise {type(obj).__name__}")
+
+
+@dataclass(frozen=True)
+class AngleTable:
+    """angles.csv read back.
+
+    Attributes:
+        times_s: (T,); values: (T, 18) degrees, NaN where empty; valid: (T,) bool.
+    """
+
+    times_s: np.ndarray
+    values: np.ndarray
+    valid: np.ndarray
+
+
+def read_angles(folder: str | Path) -> AngleTable:
+    """Read an analysis folder's angles.csv; refuses a file with other columns."""
+    path = Path(folder) / ANGLES_CSV
+    with path.open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    if not rows or tuple(rows[0]) != CSV_COLUMNS:
+        raise ValueError(f"{path} is not a BBT Vision angles file (unexpected header)")
+    body = rows[1:]
+    times = np.array([float(r[0]) for r in body])
+    valid = np.array([r[1] == "1" for r in body], dtype=bool)
+    values = np.array(
+        [[float(x) if x else np.nan for x in r[2:]] for r in body], dtype=float
+    ).reshape(len(body), len(ANGLE_NAMES))
+    return AngleTable(times, values, valid)
+
+
+def read_summary(folder: str | Path) -> dict[str, Any]:
+    data: dict[str, Any] = json.loads((Path(folder) / SUMMARY_JSON).read_text())
+    return data
+
+
+def write_analysis(result: Any, out_dir: str | Path, extra: dict[str, Any] | None = None) -> Path:
+    """Write an ``analysis.Analysis`` as an analysis folder; returns the folder.
+
+    ``extra`` is merged into summary.json (e.g. {"synthetic": true}).
+    """
+    from worker.pipeline import render
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    angles: Angles = result.angles
+    write_angles_csv(out / ANGLES_CSV, angles)
+    write_keypoints(out / KEYPOINTS_NPZ, result.pose, angles)
+    overlays = render.save_overlays(out / "overlays", result.previews, result.pose, angles.valid)
+    render.plot_angles(out / "angles.png", angles)
+    cal = result.calibration
+    summary: dict[str, Any] = {
+        "synthetic": False,
+        "media": result.info.as_dict(),
+        "hand": result.pose.hand,
+        "backend": {"name": result.pose.backend, "version": result.backend_version},
+        "versions": _versions(),
+        "calibration": {
+            "pitch_deg": cal.pitch_deg,
+            "roll_deg": cal.roll_deg,
+            "method": cal.method,
+            "confidence": cal.confidence,
+            "calibrated": angles.calibrated,
+            **cal.details,
+        },
+        "frames": {
+            "total": len(angles.valid),
+            "valid": int(angles.valid.sum()),
+            "valid_fraction": round(float(angles.valid.mean()), 4) if len(angles.valid) else 0.0,
+            "fps": float(1.0 / np.median(np.diff(angles.times_s)))
+            if len(angles.times_s) > 1
+            else None,
+        },
+        "angles": angle_stats(angles),
+        "overlays": [f"overlays/{n}" for n in overlays],
+        "warnings": list(result.warnings),
+        **(extra or {}),
+    }
+    write_summary(out / SUMMARY_JSON, summary)
+    return out
+
+
+def _versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for pkg in ("bbt-vision", "mediapipe", "numpy", "opencv-python-headless", "av"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out

@@ -1,0 +1,98 @@
+"""Pictures of an analysis: skeleton overlays on frames and the angle time-series plot."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from worker.pipeline.kinematics import ANGLE_NAMES, Angles
+from worker.pipeline.pose.base import BODY_INDEX, PoseSequence
+
+_BODY_EDGES = [
+    ("left_shoulder", "right_shoulder"), ("left_hip", "right_hip"),
+    ("left_shoulder", "left_hip"), ("right_shoulder", "right_hip"),
+    ("left_shoulder", "left_elbow"), ("left_elbow", "left_wrist"),
+    ("right_shoulder", "right_elbow"), ("right_elbow", "right_wrist"),
+]  # fmt: skip
+_HAND_EDGES = [(0, 1), (1, 2), (2, 3), (3, 4), (0, 5), (5, 6), (6, 7), (7, 8), (0, 9), (9, 10),
+               (10, 11), (11, 12), (0, 13), (13, 14), (14, 15), (15, 16), (0, 17), (17, 18),
+               (18, 19), (19, 20), (5, 9), (9, 13), (13, 17)]  # fmt: skip
+
+
+def draw_overlay(
+    rgb: np.ndarray, body_image: np.ndarray, hand_image: np.ndarray, full_size: tuple[int, int]
+) -> np.ndarray:
+    """Draw body (8, 2) and hand (21, 2) keypoints, given in full-size pixels, on ``rgb``.
+
+    Args:
+        rgb: (h, w, 3) uint8, possibly downscaled from ``full_size`` = (width, height).
+
+    Returns:
+        (h, w, 3) uint8 copy with the skeleton drawn.
+    """
+    out = rgb.copy()
+    s = out.shape[1] / full_size[0]
+    thick = max(2, round(out.shape[1] / 320))
+
+    def pt(p: np.ndarray) -> tuple[int, int] | None:
+        return (round(p[0] * s), round(p[1] * s)) if np.isfinite(p).all() else None
+
+    for a, b in _BODY_EDGES:
+        pa, pb = pt(body_image[BODY_INDEX[a]]), pt(body_image[BODY_INDEX[b]])
+        if pa and pb:
+            cv2.line(out, pa, pb, (60, 200, 255), thick, cv2.LINE_AA)
+    for i, j in _HAND_EDGES:
+        pa, pb = pt(hand_image[i]), pt(hand_image[j])
+        if pa and pb:
+            cv2.line(out, pa, pb, (255, 120, 40), max(1, thick - 1), cv2.LINE_AA)
+    for p in list(body_image) + list(hand_image):
+        q = pt(p)
+        if q:
+            cv2.circle(out, q, thick + 1, (255, 255, 255), -1, cv2.LINE_AA)
+    return out
+
+
+def save_overlays(
+    folder: Path,
+    previews: list[tuple[int, np.ndarray]],
+    pose: PoseSequence,
+    valid: np.ndarray,
+    count: int = 4,
+) -> list[str]:
+    """Write up to ``count`` overlay PNGs, preferring fully tracked frames. Returns file names."""
+    folder.mkdir(parents=True, exist_ok=True)
+    by_index = {i: rgb for i, rgb in previews if i < len(pose)}
+    ranked = sorted(by_index, key=lambda i: (not valid[i], i))[:count]
+    names: list[str] = []
+    for i in sorted(ranked):
+        img = draw_overlay(by_index[i], pose.body_image[i], pose.hand_image[i], pose.image_size)
+        name = f"frame_{i:05d}.png"
+        cv2.imwrite(str(folder / name), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+        names.append(name)
+    return names
+
+
+def plot_angles(path: Path, angles: Angles, title: str = "") -> None:
+    """Plot the 18 angle series (invalid frames blank) to a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    vals = np.where(angles.valid[:, None], angles.values, np.nan)
+    fig, axes = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
+    for i, name in enumerate(ANGLE_NAMES):
+        ax = axes[0] if i < 14 else axes[1]
+        ax.plot(angles.times_s, vals[:, i], lw=0.9, label=name)
+    axes[0].set_ylabel("finger angle (°)")
+    axes[1].set_ylabel("arm / trunk angle (°)")
+    axes[1].set_xlabel("time (s)")
+    for ax in axes:
+        ax.legend(fontsize=6, ncol=7 if ax is axes[0] else 4, loc="upper right")
+        ax.grid(alpha=0.3)
+    fig.suptitle(title or "Joint angles (blank = frame not tracked)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
