@@ -206,4 +206,4 @@ def create_estimator(name: str, **options: object) -> PoseEstimator:
 
 def _load_builtin_backends() -> None:
     # Importing the modules registers them; the heavy libraries inside load lazily.
-    from worker.pipeline.pose import mediapipe_backend  # noqa: F401
+    from worker.pipeline.pose import mediapipe_backend, sam3d_body  # noqa: F401
