@@ -1,21 +1,21 @@
 """Stages 1-4 end to end for one recording: video -> (calibration) -> pose -> kinematics.
 
-The pose stage is the slow part, so the resampled timeline is cut into one contiguous chunk per
-worker process; each process decodes its own chunk (seeking to the keyframe before it) and runs
-its own trackers, created once per process. Progress is a shared frame counter.
+The pose stage is the slow part. It uses the machine's cores by overlapping work on one frame
+stream: a decode thread runs ahead of the models, and the default backend runs its body and hand
+models concurrently. Every model sees every frame in order, so tracking is never restarted
+(cutting the video into parallel chunks was tried: trackers restarted mid-clip changed the
+hand solution on real footage).
 """
 
 from __future__ import annotations
 
 import logging
-import multiprocessing as mp
-import os
+import queue
 import threading
-from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -27,6 +27,7 @@ from worker.pipeline.pose.base import BODY_INDEX, Hand, PoseFrame, PoseSequence,
 log = logging.getLogger(__name__)
 
 Progress = Callable[[str, float], None]
+T = TypeVar("T")
 PREVIEW_CANDIDATES = 12
 PREVIEW_MAX_SIDE = 720
 
@@ -40,7 +41,8 @@ class AnalysisParams:
         kinematics: tracking thresholds.
         backend: pose backend name (see ``pose.base.available_backends``).
         backend_options: keyword options for that backend's factory.
-        workers: pose processes; 0 = one per CPU core.
+        workers: 1 = decode and infer in the calling thread only (for debugging); otherwise
+            decoding runs ahead in its own thread.
     """
 
     video: video.VideoParams = field(default_factory=video.VideoParams)
@@ -80,18 +82,12 @@ class Analysis:
     backend_version: str
 
 
-# ---- per-process state for the pose workers -------------------------------------------------
-
+# Models are slow to create: one estimator per (backend, options) per process, reused.
 _estimators: dict[tuple[str, tuple[tuple[str, Any], ...]], Any] = {}
-_counter: Any = None
 
 
-def _init_worker(counter: Any) -> None:
-    global _counter
-    _counter = counter
-
-
-def _estimator(backend: str, options: tuple[tuple[str, Any], ...]) -> Any:
+def get_estimator(backend: str, options: tuple[tuple[str, Any], ...] = ()) -> Any:
+    """The process-wide estimator for this backend (created on first use)."""
     key = (backend, options)
     if key not in _estimators:
         _estimators[key] = create_estimator(backend, **dict(options))
@@ -108,36 +104,46 @@ def _preview_copy(rgb: np.ndarray) -> np.ndarray:
     return cv2.resize(rgb, (round(w * scale), round(h * scale)), interpolation=cv2.INTER_AREA)
 
 
-def _pose_chunk(
-    path: str,
-    info: video.MediaInfo,
-    vparams: video.VideoParams,
-    start: int,
-    stop: int | None,
-    t0: float,
-    hand: Hand,
-    backend: str,
-    options: tuple[tuple[str, Any], ...],
-    preview_every: int,
-) -> tuple[list[tuple[int, float, PoseFrame]], list[tuple[int, np.ndarray]], str]:
-    est = _estimator(backend, options)
-    est.reset()
-    out: list[tuple[int, float, PoseFrame]] = []
-    previews: list[tuple[int, np.ndarray]] = []
-    for frame in video.iter_frames(path, info, vparams, start, stop, t0):
-        out.append((frame.index, frame.time_s, est.estimate(frame.rgb, hand)))
-        if frame.index % preview_every == preview_every // 2:
-            previews.append((frame.index, _preview_copy(frame.rgb)))
-        if _counter is not None:
-            with _counter.get_lock():
-                _counter.value += 1
-    return out, previews, str(est.version)
+_DONE = object()
 
 
-def _n_workers(requested: int) -> int:
-    if mp.current_process().daemon:
-        return 1  # a daemonic process (e.g. a Celery prefork child) may not start children
-    return requested if requested > 0 else max(1, os.cpu_count() or 1)
+def prefetch(items: Iterator[T], depth: int = 4) -> Iterator[T]:
+    """Run an iterator in a background thread, ``depth`` items ahead.
+
+    Decoding (FFmpeg) releases the GIL, so the next frames decode while the models run.
+    Exceptions in the producer are re-raised in the consumer; closing the consumer stops it.
+    """
+    q: queue.Queue[Any] = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+
+    def produce() -> None:
+        try:
+            for item in items:
+                while not stop.is_set():
+                    try:
+                        q.put(item, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if stop.is_set():
+                    return
+            q.put(_DONE)
+        except BaseException as exc:  # handed to the consumer
+            q.put(exc)
+
+    thread = threading.Thread(target=produce, name="decode", daemon=True)
+    thread.start()
+    try:
+        while True:
+            item = q.get()
+            if item is _DONE:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        thread.join(timeout=5)
 
 
 def estimate_poses(
@@ -147,60 +153,31 @@ def estimate_poses(
     params: AnalysisParams,
     progress: Progress | None = None,
 ) -> tuple[PoseSequence, list[tuple[int, np.ndarray]], str]:
-    """Run the pose backend over the resampled video, in parallel chunks.
+    """Run the pose backend over every resampled frame, in time order.
+
+    Decoding runs one thread ahead of the models; the MediaPipe backend runs Pose and Hands in
+    two threads. Frames are never all in memory: only a few preview copies are kept.
 
     Returns:
         (poses, preview frames [(index, rgb (h, w, 3) uint8 at ≤720 px)], backend version).
     """
     total = max(video.expected_frame_count(info, params.video), 1)
-    workers = min(_n_workers(params.workers), max(1, total // 44))  # ≥ 2 s per chunk
-    t0 = video.stream_t0(path)
-    bounds = [round(i * total / workers) for i in range(workers + 1)]
     preview_every = max(1, total // PREVIEW_CANDIDATES)
-    jobs = [
-        (str(path), info, params.video, bounds[i], bounds[i + 1] if i < workers - 1 else None,
-         t0, hand, params.backend, params.backend_options, preview_every)
-        for i in range(workers)
-    ]  # fmt: skip
-    ctx = mp.get_context("spawn")
-    counter = ctx.Value("i", 0)
-    results: list[Any] = []
-    if workers == 1:
-        _init_worker(counter)
-        done = threading.Event()
-        watcher = threading.Thread(target=_watch, args=(counter, total, progress, done))
-        watcher.start()
-        try:
-            results = [_pose_chunk(*jobs[0])]
-        finally:
-            done.set()
-            watcher.join()
-            _init_worker(None)
-    else:
-        with ProcessPoolExecutor(workers, ctx, initializer=_init_worker, initargs=(counter,)) as ex:
-            futures = [ex.submit(_pose_chunk, *job) for job in jobs]
-            done = threading.Event()
-            watcher = threading.Thread(target=_watch, args=(counter, total, progress, done))
-            watcher.start()
-            try:
-                results = [f.result() for f in futures]
-            finally:
-                done.set()
-                watcher.join()
-    frames = sorted((f for chunk, _, _ in results for f in chunk), key=lambda f: f[0])
-    previews = [p for _, chunk_previews, _ in results for p in chunk_previews]
-    version = results[0][2]
-    seq = PoseSequence.stack(
-        ((t, pf) for _, t, pf in frames), hand, params.backend, (info.width, info.height)
-    )
+    est = get_estimator(params.backend, params.backend_options)
+    est.reset()
+    out: list[tuple[float, PoseFrame]] = []
+    previews: list[tuple[int, np.ndarray]] = []
+    frames = video.iter_frames(path, info, params.video)
+    for frame in prefetch(frames) if params.workers != 1 else frames:
+        out.append((frame.time_s, est.estimate(frame.rgb, hand)))
+        if frame.index % preview_every == preview_every // 2:
+            previews.append((frame.index, _preview_copy(frame.rgb)))
+        if progress and frame.index % 11 == 0:
+            progress("pose", min(frame.index / total, 0.999))
     if progress:
         progress("pose", 1.0)
-    return seq, previews, version
-
-
-def _watch(counter: Any, total: int, progress: Progress | None, done: threading.Event) -> None:
-    while progress is not None and not done.wait(0.5):
-        progress("pose", min(counter.value / total, 0.999))
+    seq = PoseSequence.stack(out, hand, params.backend, (info.width, info.height))
+    return seq, previews, str(est.version)
 
 
 def analyze(
@@ -231,6 +208,9 @@ def analyze(
     pose, previews, version = estimate_poses(path, info, hand, params, progress)
     if len(pose) == 0:
         raise PoseError("No frames could be analysed in this video.")
+    if len(pose) < params.video.min_duration_s * params.video.fps:
+        # The container stated no (or a wrong) duration; the decoded frames decide.
+        video.check_duration(len(pose) / params.video.fps, params.video)
     person = np.isfinite(pose.body_world).all(axis=(1, 2))
     if not person.any():
         raise NoPersonError(

@@ -101,6 +101,9 @@ def _open(path: Path) -> av.container.InputContainer:
     if not container.streams.video:
         container.close()
         raise NotAVideoError("This file has no video track. Upload the camera recording itself.")
+    if container.format.name == "image2" or container.format.name.endswith("_pipe"):
+        container.close()
+        raise NotAVideoError("This is a still image, not a video. Upload the recording itself.")
     return container
 
 
@@ -172,10 +175,10 @@ def check(info: MediaInfo, params: VideoParams) -> None:
             "Record at 720p or 1080p."
         )
     if math.isfinite(info.duration_s):
-        _check_duration(info.duration_s, params)
+        check_duration(info.duration_s, params)
 
 
-def _check_duration(duration_s: float, params: VideoParams) -> None:
+def check_duration(duration_s: float, params: VideoParams) -> None:
     if duration_s < params.min_duration_s:
         raise VideoTooShortError(
             f"The video is only {duration_s:.1f} s long; at least {params.min_duration_s:.0f} s "
@@ -255,7 +258,7 @@ def iter_frames(
                 break
             t = float(frame.time if frame.time is not None else 0.0) - t0
             if t > params.max_duration_s + 1.0:
-                _check_duration(t, params)
+                check_duration(t, params)
             while (stop_index is None or k < stop_index) and k * step <= t:
                 pick_t, pick = (
                     prev
@@ -305,4 +308,5 @@ def stream_t0(path: str | Path) -> float:
 
 
 def _to_rgb(frame: av.VideoFrame, rotation_deg: int) -> np.ndarray:
-    return _rotate(frame.to_ndarray(format="rgb24"), rotation_deg)
+    # Rows can be padded (odd widths); models want one contiguous block.
+    return np.ascontiguousarray(_rotate(frame.to_ndarray(format="rgb24"), rotation_deg))

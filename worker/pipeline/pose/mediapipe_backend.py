@@ -8,6 +8,7 @@ Pose gives ``pose_world_landmarks`` (metres, hip-centred, camera-aligned axes) a
 from __future__ import annotations
 
 import logging
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -30,6 +31,8 @@ class MediaPipePoseEstimator:
             are often in view.
         min_detection_confidence, min_tracking_confidence: MediaPipe's thresholds.
         selection: patient and hand-assignment thresholds.
+        concurrent: run Hands in a second thread while Pose runs (MediaPipe releases the GIL,
+            so this uses two cores); results are identical to running them one after another.
     """
 
     name = "mediapipe"
@@ -40,6 +43,7 @@ class MediaPipePoseEstimator:
         min_detection_confidence: float = 0.5,
         min_tracking_confidence: float = 0.5,
         selection: SelectionParams | None = None,
+        concurrent: bool = True,
     ) -> None:
         try:
             import mediapipe as mp
@@ -58,6 +62,7 @@ class MediaPipePoseEstimator:
         self._pose = None
         self._hands = None
         self._track: PatientTrack | None = None
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="hands") if concurrent else None
         self.reset()
 
     def reset(self) -> None:
@@ -80,6 +85,10 @@ class MediaPipePoseEstimator:
                 model.close()
         self._pose = self._hands = None
 
+    def __del__(self) -> None:
+        if getattr(self, "_pool", None) is not None:
+            self._pool.shutdown(wait=False)  # type: ignore[union-attr]
+
     def estimate(self, rgb: np.ndarray, hand: Hand) -> PoseFrame:
         """Args: rgb (H, W, 3) uint8, upright; hand: the tested side."""
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
@@ -89,7 +98,11 @@ class MediaPipePoseEstimator:
         if self._track is None:
             self._track = PatientTrack(w, self._selection)
         rgb.flags.writeable = False  # lets MediaPipe skip a copy
+        # Hands does not depend on Pose: start it first, match hands to wrists afterwards.
+        # Both always see every frame, so their trackers behave as if run in sequence.
+        hands_job = self._pool.submit(self._hands.process, rgb) if self._pool else None
         pose = self._pose.process(rgb)
+        hands = hands_job.result() if hands_job else self._hands.process(rgb)
         if pose.pose_landmarks is None or pose.pose_world_landmarks is None:
             return PoseFrame.empty("no person detected")
         lm = pose.pose_landmarks.landmark
@@ -100,7 +113,6 @@ class MediaPipePoseEstimator:
         if not self._track.accept(body_image, vis):
             return PoseFrame.empty("another person in view (not the patient)")
 
-        hands = self._hands.process(rgb)
         hand_world = np.full((J_HAND, 3), np.nan)
         hand_image = np.full((J_HAND, 2), np.nan)
         score, note = 0.0, ""

@@ -1,0 +1,71 @@
+"""Make small test videos with known content (PyAV encoders: H.264, HEVC, VP9)."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from collections.abc import Sequence
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+
+CODECS = {"h264": ("libx264", "mp4"), "hevc": ("libx265", "mp4"), "vp9": ("libvpx-vp9", "webm")}
+
+
+def pattern_frame(i: int, width: int, height: int) -> np.ndarray:
+    """(H, W, 3) uint8: a red block in the top-left corner, brightness encodes the frame number."""
+    img = np.full((height, width, 3), 40 + (i * 7) % 200, dtype=np.uint8)
+    img[: height // 4, : width // 4] = (255, 0, 0)
+    return img
+
+
+def make_clip(
+    path: Path,
+    duration_s: float = 4.0,
+    fps: float = 30.0,
+    size: tuple[int, int] = (320, 240),
+    codec: str = "h264",
+    times_s: Sequence[float] | None = None,
+    frames: Sequence[np.ndarray] | None = None,
+) -> Path:
+    """Encode a clip. ``times_s`` gives explicit (variable) frame timestamps; ``frames`` real
+    RGB frames to use (cycled) instead of the pattern."""
+    encoder, _ = CODECS[codec]
+    width, height = size
+    if times_s is None:
+        times_s = [i / fps for i in range(round(duration_s * fps))]
+    tb = Fraction(1, 1000)
+    with av.open(str(path), "w") as out:
+        stream = out.add_stream(encoder, rate=round(fps))
+        stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
+        stream.time_base = tb
+        stream.codec_context.time_base = tb
+        if codec == "hevc":
+            stream.options = {"x265-params": "log-level=error"}
+        for i, t in enumerate(times_s):
+            rgb = frames[i % len(frames)] if frames is not None else pattern_frame(i, width, height)
+            frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
+            frame.pts = round(t / tb)
+            frame.time_base = tb
+            for packet in stream.encode(frame):
+                out.mux(packet)
+        for packet in stream.encode():
+            out.mux(packet)
+    return path
+
+
+def with_rotation(src: Path, dst: Path, degrees: int) -> Path:
+    """Copy ``src`` with a rotation flag (as phones write for portrait video); needs ffmpeg."""
+    ffmpeg = shutil.which("ffmpeg")
+    if ffmpeg is None:
+        import pytest
+
+        pytest.skip("ffmpeg not installed (scripts/install.sh --test installs it)")
+    subprocess.run(
+        [ffmpeg, "-loglevel", "error", "-y", "-i", str(src), "-c", "copy",
+         "-metadata:s:v:0", f"rotate={degrees}", str(dst)],
+        check=True,
+    )  # fmt: skip
+    return dst

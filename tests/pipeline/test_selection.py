@@ -1,0 +1,63 @@
+"""Patient and tested-hand rules (worker.pipeline.pose.selection)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from worker.pipeline.pose.base import BODY_INDEX
+from worker.pipeline.pose.selection import PatientTrack, pick_tested_hand
+
+
+def body_at(cx: float, cy: float = 400.0, width: float = 200.0) -> np.ndarray:
+    """(8, 2) px: shoulders ±width/2 around (cx, cy); wrists below and outside them."""
+    b = np.zeros((8, 2))
+    # The person faces the camera: their right shoulder is on the image's left.
+    b[BODY_INDEX["right_shoulder"]] = (cx - width / 2, cy)
+    b[BODY_INDEX["left_shoulder"]] = (cx + width / 2, cy)
+    b[BODY_INDEX["right_elbow"]] = (cx - width * 0.7, cy + 150)
+    b[BODY_INDEX["left_elbow"]] = (cx + width * 0.7, cy + 150)
+    b[BODY_INDEX["right_wrist"]] = (cx - width * 0.6, cy + 280)
+    b[BODY_INDEX["left_wrist"]] = (cx + width * 0.6, cy + 280)
+    b[BODY_INDEX["right_hip"]] = (cx - width * 0.4, cy + 350)
+    b[BODY_INDEX["left_hip"]] = (cx + width * 0.4, cy + 350)
+    return b
+
+
+VIS = np.ones(8)
+
+
+def test_patient_is_locked_and_a_jump_to_another_person_is_refused() -> None:
+    track = PatientTrack(image_width=1920)
+    assert track.accept(body_at(960), VIS)
+    assert track.accept(body_at(990), VIS)  # small movement: same person
+    assert not track.accept(body_at(1600), VIS)  # the therapist beside them
+    assert track.accept(body_at(970), VIS)  # patient again: track was kept
+
+
+def test_first_person_must_be_central() -> None:
+    track = PatientTrack(image_width=1920)
+    assert not track.accept(body_at(150), VIS)  # someone at the edge is not taken as patient
+    assert track.accept(body_at(1000), VIS)
+
+
+def test_hand_goes_to_the_nearest_pose_wrist_not_the_model_label() -> None:
+    body = body_at(960)
+    right_wrist = body[BODY_INDEX["right_wrist"]]
+    left_wrist = body[BODY_INDEX["left_wrist"]]
+    hands = np.array([left_wrist + np.array([5, 5]), right_wrist + np.array([-8, 3])])
+    assert pick_tested_hand(hands, body, VIS, "right", 200.0) == 1
+    assert pick_tested_hand(hands, body, VIS, "left", 200.0) == 0
+
+
+def test_a_far_hand_is_not_the_tested_hand() -> None:
+    body = body_at(960)
+    therapist_hand = np.array([[1700.0, 700.0]])
+    assert pick_tested_hand(therapist_hand, body, VIS, "left", 200.0) is None
+
+
+def test_invisible_tested_wrist_gives_no_hand() -> None:
+    body = body_at(960)
+    vis = VIS.copy()
+    vis[BODY_INDEX["right_wrist"]] = 0.0
+    hands = np.array([body[BODY_INDEX["right_wrist"]]])
+    assert pick_tested_hand(hands, body, vis, "right", 200.0) is None
