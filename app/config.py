@@ -1,11 +1,21 @@
-"""The one typed settings object; the only place that reads the environment (prefix ``BBT_``)."""
+"""The one typed settings object; the only place that reads the environment (prefix ``BBT_``).
+
+Embedded default (no servers): a SQLite file, media and a file-based Celery broker, all under
+``BBT_VAR_DIR`` (``./var``). Production sets ``BBT_ENVIRONMENT=production``,
+``BBT_SECRET_KEY``, ``BBT_DATABASE_URL=postgresql+psycopg://...`` and
+``BBT_BROKER_URL=redis://...``; a default secret is refused outside development.
+"""
 
 from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
+from typing import Any, Literal
 
+from pydantic import model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+DEFAULT_SECRET = "change-me-development-only"  # refused outside development
 
 
 class Settings(BaseSettings):
@@ -17,6 +27,106 @@ class Settings(BaseSettings):
     pose_backend: str = "mediapipe"
     pose_workers: int = 0  # 0 = one per CPU core
     var_dir: Path = Path("var")
+
+    # Web
+    environment: Literal["development", "test", "production"] = "development"
+    secret_key: str = DEFAULT_SECRET
+    session_max_age_s: int = 12 * 3600
+    cookie_secure: bool = False
+    max_upload_mb: int = 1024
+    password_time_cost: int = 3  # argon2id parameters (argon2-cffi's defaults)
+    password_memory_kib: int = 65536
+    upload_chunk_kb: int = 1024
+
+    # Storage: empty = derived from var_dir
+    database_url: str = ""
+    media_dir: Path | None = None
+    sql_echo: bool = False
+
+    # Jobs: empty broker = kombu's "filesystem" transport under var_dir/broker
+    broker_url: str = ""
+    result_backend: str = ""
+    broker_visibility_timeout_s: int = 3600
+    queue_prefix: str = ""  # tests use a prefix so they never share queues with a dev stack
+    start_worker: bool = True  # `bbt serve` also starts one worker process
+
+    @model_validator(mode="after")
+    def _refuse_default_secret(self) -> Settings:
+        if self.environment != "development" and self.secret_key == DEFAULT_SECRET:
+            raise ValueError(
+                "BBT_SECRET_KEY must be set outside development (BBT_ENVIRONMENT="
+                f"{self.environment}); generate one with: python -c "
+                "'import secrets; print(secrets.token_urlsafe(32))'"
+            )
+        return self
+
+    # ---- derived values ----------------------------------------------------------------------
+
+    @property
+    def db_url(self) -> str:
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{(self.var_dir / 'bbt.sqlite3').resolve()}"
+
+    @property
+    def media_root(self) -> Path:
+        return (self.media_dir or self.var_dir / "media").resolve()
+
+    @property
+    def upload_tmp_dir(self) -> Path:
+        return self.media_root / "tmp"
+
+    @property
+    def broker_dir(self) -> Path:
+        return (self.var_dir / "broker").resolve()
+
+    @property
+    def celery_broker_url(self) -> str:
+        return self.broker_url or "filesystem://"
+
+    @property
+    def embedded_broker(self) -> bool:
+        return self.celery_broker_url.startswith("filesystem")
+
+    @property
+    def celery_result_backend(self) -> str:
+        if self.result_backend:
+            return self.result_backend
+        if self.broker_url.startswith(("redis://", "rediss://")):
+            return self.broker_url
+        return f"file://{(self.var_dir / 'results').resolve()}"
+
+    @property
+    def broker_transport_options(self) -> dict[str, Any]:
+        if self.embedded_broker:
+            folder = str(self.broker_dir / "queue")
+            return {
+                "data_folder_in": folder,
+                "data_folder_out": folder,
+                "control_folder": str(self.broker_dir / "control"),
+                "store_processed": False,
+            }
+        return {"visibility_timeout": self.broker_visibility_timeout_s}
+
+    @property
+    def heartbeat_dir(self) -> Path:
+        return (self.var_dir / "heartbeats").resolve()
+
+    @property
+    def max_upload_bytes(self) -> int:
+        return self.max_upload_mb * 1024 * 1024
+
+    def queue(self, name: str) -> str:
+        return f"{self.queue_prefix}{name}"
+
+    def ensure_dirs(self) -> None:
+        """Create the local folders the embedded default writes into."""
+        for d in (self.var_dir, self.media_root, self.upload_tmp_dir, self.heartbeat_dir):
+            Path(d).mkdir(parents=True, exist_ok=True)
+        if self.embedded_broker:
+            for sub in ("queue", "control"):
+                (self.broker_dir / sub).mkdir(parents=True, exist_ok=True)
+            (self.var_dir / "results").mkdir(parents=True, exist_ok=True)
 
 
 @lru_cache

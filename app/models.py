@@ -1,0 +1,295 @@
+"""SQLAlchemy 2 typed models (DESIGN §4). Pydantic/form schemas live in the routes, not here.
+
+Patients are pseudonymous: a code, birth year, sex, sides, diagnosis — never a name.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import enum
+from typing import Any, ClassVar
+
+from sqlalchemy import (
+    JSON,
+    CheckConstraint,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    MetaData,
+    String,
+    Text,
+    UniqueConstraint,
+    func,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+NAMING = {
+    "ix": "ix_%(column_0_label)s",
+    "uq": "uq_%(table_name)s_%(column_0_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+
+def utcnow() -> dt.datetime:
+    return dt.datetime.now(dt.UTC)
+
+
+class Base(DeclarativeBase):
+    metadata = MetaData(naming_convention=NAMING)
+    type_annotation_map: ClassVar[dict[Any, Any]] = {
+        dt.datetime: DateTime(timezone=True),
+        dict[str, Any]: JSON,
+    }
+
+
+class Role(enum.StrEnum):
+    therapist = "therapist"
+    admin = "admin"
+
+
+class Status(enum.StrEnum):
+    """Processing status of a recording, in pipeline order."""
+
+    queued = "queued"
+    calibrating = "calibrating"
+    pose = "pose"
+    scoring = "scoring"
+    done = "done"
+    failed = "failed"
+
+
+class RefStatus(enum.StrEnum):
+    building = "building"
+    ready = "ready"
+    active = "active"
+    retired = "retired"
+    failed = "failed"
+
+
+SIDES = ("MI", "LI", "dominant", "non-dominant")
+HANDS = ("left", "right")
+
+
+class User(Base):
+    __tablename__ = "users"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    email: Mapped[str] = mapped_column(String(254), unique=True)
+    password_hash: Mapped[str] = mapped_column(String(255))
+    role: Mapped[str] = mapped_column(String(16), default=Role.therapist.value)
+    is_active: Mapped[bool] = mapped_column(default=True)
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    last_login_at: Mapped[dt.datetime | None]
+
+    @property
+    def is_admin(self) -> bool:
+        return self.role == Role.admin.value
+
+
+class Patient(Base):
+    __tablename__ = "patients"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    code: Mapped[str] = mapped_column(String(64), unique=True)
+    birth_year: Mapped[int | None]
+    sex: Mapped[str | None] = mapped_column(String(16))
+    dominant_hand: Mapped[str | None] = mapped_column(String(8))
+    affected_side: Mapped[str | None] = mapped_column(String(8))
+    diagnosis: Mapped[str | None] = mapped_column(String(200))
+    notes: Mapped[str | None] = mapped_column(Text)
+    synthetic: Mapped[bool] = mapped_column(default=False)
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    visits: Mapped[list[Visit]] = relationship(
+        back_populates="patient", order_by="Visit.date", cascade="all, delete-orphan"
+    )
+
+
+class Visit(Base):
+    __tablename__ = "visits"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    patient_id: Mapped[int] = mapped_column(ForeignKey("patients.id", ondelete="CASCADE"))
+    date: Mapped[dt.date]
+    fma_ue: Mapped[int | None]
+    notes: Mapped[str | None] = mapped_column(Text)
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    patient: Mapped[Patient] = relationship(back_populates="visits")
+    recordings: Mapped[list[Recording]] = relationship(
+        back_populates="visit", order_by="Recording.id", cascade="all, delete-orphan"
+    )
+    __table_args__ = (Index("ix_visits_patient_date", "patient_id", "date"),)
+
+
+class HealthySubject(Base):
+    __tablename__ = "healthy_subjects"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    code: Mapped[str] = mapped_column(String(64), unique=True)
+    age: Mapped[int | None]
+    sex: Mapped[str | None] = mapped_column(String(16))
+    dominant_hand: Mapped[str | None] = mapped_column(String(8))
+    notes: Mapped[str | None] = mapped_column(Text)
+    synthetic: Mapped[bool] = mapped_column(default=False)
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    recordings: Mapped[list[Recording]] = relationship(
+        back_populates="healthy_subject", order_by="Recording.id"
+    )
+
+
+class Recording(Base):
+    """One video of one hand: either in a patient's visit or in the healthy set."""
+
+    __tablename__ = "recordings"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    visit_id: Mapped[int | None] = mapped_column(ForeignKey("visits.id", ondelete="CASCADE"))
+    healthy_subject_id: Mapped[int | None] = mapped_column(
+        ForeignKey("healthy_subjects.id", ondelete="CASCADE")
+    )
+    hand: Mapped[str] = mapped_column(String(8))
+    side: Mapped[str | None] = mapped_column(String(16))
+    block_count: Mapped[int | None]
+    video_sha256: Mapped[str | None] = mapped_column(String(64), index=True)
+    video_path: Mapped[str | None] = mapped_column(String(500))
+    size_bytes: Mapped[int | None]
+    media: Mapped[dict[str, Any] | None]
+    status: Mapped[str] = mapped_column(String(16), default=Status.queued.value, index=True)
+    stage: Mapped[str | None] = mapped_column(String(32))
+    progress: Mapped[float] = mapped_column(Float, default=0.0)
+    error_code: Mapped[str | None] = mapped_column(String(64))
+    error_reason: Mapped[str | None] = mapped_column(Text)
+    artifact_dir: Mapped[str | None] = mapped_column(String(500))
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    task_id: Mapped[str | None] = mapped_column(String(64))
+    synthetic: Mapped[bool] = mapped_column(default=False)
+    uploaded_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[dt.datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+    started_at: Mapped[dt.datetime | None]
+    finished_at: Mapped[dt.datetime | None]
+
+    visit: Mapped[Visit | None] = relationship(back_populates="recordings")
+    healthy_subject: Mapped[HealthySubject | None] = relationship(back_populates="recordings")
+    calibration: Mapped[Calibration | None] = relationship(
+        back_populates="recording", cascade="all, delete-orphan", uselist=False
+    )
+    angle_series: Mapped[AngleSeries | None] = relationship(
+        back_populates="recording", cascade="all, delete-orphan", uselist=False
+    )
+    scores: Mapped[list[Score]] = relationship(
+        back_populates="recording", cascade="all, delete-orphan", order_by="Score.id"
+    )
+    __table_args__ = (
+        CheckConstraint(
+            "(visit_id IS NULL) <> (healthy_subject_id IS NULL)", name="visit_xor_healthy"
+        ),
+    )
+
+    @property
+    def finished(self) -> bool:
+        return self.status in (Status.done.value, Status.failed.value)
+
+
+class Calibration(Base):
+    __tablename__ = "calibrations"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    recording_id: Mapped[int] = mapped_column(
+        ForeignKey("recordings.id", ondelete="CASCADE"), unique=True
+    )
+    method: Mapped[str] = mapped_column(String(32))
+    pitch_deg: Mapped[float | None]
+    roll_deg: Mapped[float | None]
+    confidence: Mapped[float | None]
+    details: Mapped[dict[str, Any] | None]
+    recording: Mapped[Recording] = relationship(back_populates="calibration")
+
+
+class AngleSeries(Base):
+    __tablename__ = "angle_series"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    recording_id: Mapped[int] = mapped_column(
+        ForeignKey("recordings.id", ondelete="CASCADE"), unique=True
+    )
+    artifact_dir: Mapped[str] = mapped_column(String(500))
+    frames_total: Mapped[int]
+    frames_valid: Mapped[int]
+    valid_fraction: Mapped[float]
+    fps: Mapped[float | None]
+    backend: Mapped[str | None] = mapped_column(String(64))
+    backend_version: Mapped[str | None] = mapped_column(String(64))
+    pipeline_version: Mapped[str | None] = mapped_column(String(32))
+    warnings: Mapped[dict[str, Any] | None]  # {"items": [...]}
+    stats: Mapped[dict[str, Any] | None]  # per-angle median/min/max
+    recording: Mapped[Recording] = relationship(back_populates="angle_series")
+
+
+class ReferenceSet(Base):
+    __tablename__ = "reference_sets"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    version: Mapped[str] = mapped_column(String(64), unique=True)
+    status: Mapped[str] = mapped_column(String(16), default=RefStatus.building.value, index=True)
+    params: Mapped[dict[str, Any] | None]
+    artifact_path: Mapped[str | None] = mapped_column(String(500))
+    progress: Mapped[float] = mapped_column(Float, default=0.0)
+    error_reason: Mapped[str | None] = mapped_column(Text)
+    baseline_b: Mapped[float | None]
+    n_subjects: Mapped[int | None]
+    n_frames: Mapped[int | None]
+    explained_variance: Mapped[dict[str, Any] | None]  # {"ratio": [...]}
+    content_hash: Mapped[str | None] = mapped_column(String(64))
+    synthetic: Mapped[bool] = mapped_column(default=False)
+    created_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    activated_at: Mapped[dt.datetime | None]
+    members: Mapped[list[ReferenceMember]] = relationship(
+        back_populates="reference_set", cascade="all, delete-orphan"
+    )
+
+
+class ReferenceMember(Base):
+    __tablename__ = "reference_members"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    reference_set_id: Mapped[int] = mapped_column(
+        ForeignKey("reference_sets.id", ondelete="CASCADE")
+    )
+    healthy_subject_id: Mapped[int] = mapped_column(
+        ForeignKey("healthy_subjects.id", ondelete="CASCADE")
+    )
+    recording_id: Mapped[int] = mapped_column(ForeignKey("recordings.id", ondelete="CASCADE"))
+    reference_set: Mapped[ReferenceSet] = relationship(back_populates="members")
+    __table_args__ = (UniqueConstraint("reference_set_id", "recording_id"),)
+
+
+class Score(Base):
+    __tablename__ = "scores"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    recording_id: Mapped[int] = mapped_column(ForeignKey("recordings.id", ondelete="CASCADE"))
+    reference_set_id: Mapped[int] = mapped_column(
+        ForeignKey("reference_sets.id", ondelete="CASCADE")
+    )
+    reference_version: Mapped[str] = mapped_column(String(64))
+    scorable: Mapped[bool] = mapped_column(default=True)
+    reason: Mapped[str | None] = mapped_column(Text)
+    ratio: Mapped[float | None]
+    distance_d: Mapped[float | None]
+    baseline_b: Mapped[float | None]
+    percentile: Mapped[float | None]
+    frames_used: Mapped[int | None]
+    umap_path: Mapped[str | None] = mapped_column(String(500))
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    recording: Mapped[Recording] = relationship(back_populates="scores")
+    reference_set: Mapped[ReferenceSet] = relationship()
+    __table_args__ = (UniqueConstraint("recording_id", "reference_set_id"),)
+
+
+class AuditEvent(Base):
+    """Who did what to which object. ``detail`` holds ids and field names, never patient data."""
+
+    __tablename__ = "audit_events"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    user_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    action: Mapped[str] = mapped_column(String(32))
+    object_type: Mapped[str] = mapped_column(String(32))
+    object_id: Mapped[int | None]
+    detail: Mapped[str | None] = mapped_column(String(500))
+    at: Mapped[dt.datetime] = mapped_column(default=utcnow, server_default=func.now(), index=True)
+    user: Mapped[User | None] = relationship()

@@ -1,0 +1,170 @@
+"""Upload into a visit (or the healthy set), processing status, the recording page, downloads."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from fastapi import APIRouter, HTTPException, Request
+from fastapi.responses import FileResponse, JSONResponse, RedirectResponse, Response
+
+from app.config import Settings
+from app.deps import CsrfDep, CurrentUser, SessionDep, SettingsDep
+from app.models import HealthySubject, Recording, Status, User, Visit
+from app.services import audit, jobs, recordings, results
+from app.services.recordings import UploadError
+from app.templating import render
+
+log = logging.getLogger(__name__)
+router = APIRouter(dependencies=[CsrfDep])
+DOWNLOADS = {
+    "angles.csv": "text/csv",
+    "summary.json": "application/json",
+    "angles.png": "image/png",
+}
+
+
+def get_recording(session: SessionDep, recording_id: int, user: User) -> Recording:
+    rec = session.get(Recording, recording_id)
+    if rec is None:
+        raise HTTPException(404, "No such recording.")
+    if rec.healthy_subject_id is not None and not user.is_admin:
+        raise HTTPException(403, "Healthy reference recordings are for admins.")
+    return rec
+
+
+async def receive_upload(
+    request: Request,
+    session: SessionDep,
+    settings: Settings,
+    user: User,
+    *,
+    visit: Visit | None = None,
+    healthy: HealthySubject | None = None,
+) -> Response:
+    """Stream the request body (the raw file) to storage; JSON answer for the page's XHR."""
+    qp = request.query_params
+    try:
+        meta = recordings.parse_meta(
+            hand=qp.get("hand", ""),
+            side=qp.get("side", ""),
+            block_count=qp.get("block_count", ""),
+            filename=qp.get("filename", ""),
+        )
+        length = request.headers.get("content-length")
+        stored = await recordings.stream_to_disk(
+            request.stream(),
+            settings=settings,
+            declared_length=int(length) if length and length.isdigit() else None,
+        )
+        rec = recordings.create_recording(
+            session,
+            settings=settings,
+            stored=stored,
+            meta=meta,
+            user=user,
+            visit=visit,
+            healthy_subject=healthy,
+        )
+    except UploadError as exc:
+        session.rollback()
+        body: dict[str, object] = {"ok": False, "error": exc.message}
+        if exc.existing_id:
+            body["existing_url"] = f"/recordings/{exc.existing_id}"
+        return JSONResponse(body, status_code=exc.status)
+    audit.record(session, user=user, action="upload", object_type="recording", object_id=rec.id)
+    session.commit()  # the row exists before the job does
+    jobs.enqueue_analysis(session, recording=rec)
+    session.commit()
+    log.info("recording %s uploaded (%d bytes)", rec.id, rec.size_bytes or 0)
+    return JSONResponse({"ok": True, "id": rec.id, "url": f"/recordings/{rec.id}"}, status_code=201)
+
+
+@router.post("/visits/{visit_id}/recordings")
+async def upload_to_visit(
+    request: Request, session: SessionDep, settings: SettingsDep, user: CurrentUser, visit_id: int
+) -> Response:
+    visit = session.get(Visit, visit_id)
+    if visit is None:
+        raise HTTPException(404, "No such visit.")
+    return await receive_upload(request, session, settings, user, visit=visit)
+
+
+@router.get("/recordings/{recording_id}")
+def recording_page(
+    request: Request, session: SessionDep, user: CurrentUser, recording_id: int
+) -> Response:
+    rec = get_recording(session, recording_id, user)
+    audit.record(session, user=user, action="view", object_type="recording", object_id=rec.id)
+    session.commit()
+    ctx = results.recording_context(session, recording=rec)
+    return render(request, "recording.html", ctx)
+
+
+@router.get("/api/recordings/{recording_id}/status")
+def recording_status(session: SessionDep, user: CurrentUser, recording_id: int) -> JSONResponse:
+    rec = get_recording(session, recording_id, user)
+    return JSONResponse(recordings.status_payload(rec))
+
+
+@router.post("/recordings/{recording_id}/retry")
+def recording_retry(
+    request: Request, session: SessionDep, user: CurrentUser, recording_id: int
+) -> Response:
+    rec = get_recording(session, recording_id, user)
+    if rec.status == Status.done.value:
+        raise HTTPException(409, "This recording is already processed.")
+    recordings.reset_for_retry(session, recording=rec)
+    audit.record(session, user=user, action="retry", object_type="recording", object_id=rec.id)
+    session.commit()
+    jobs.enqueue_analysis(session, recording=rec)
+    session.commit()
+    return RedirectResponse(f"/recordings/{rec.id}", status_code=303)
+
+
+def _artifact(rec: Recording, settings: Settings, rel: str) -> Path:
+    if not rec.artifact_dir:
+        raise HTTPException(404, "Not analysed yet.")
+    base = jobs_media(settings, rec.artifact_dir)
+    path = (base / rel).resolve()
+    if not path.is_relative_to(base.resolve()) or not path.is_file():
+        raise HTTPException(404, "No such file.")
+    return path
+
+
+def jobs_media(settings: Settings, rel: str) -> Path:
+    p = Path(rel)
+    return p if p.is_absolute() else settings.media_root / p
+
+
+@router.get("/recordings/{recording_id}/files/{name}")
+def recording_file(
+    session: SessionDep, settings: SettingsDep, user: CurrentUser, recording_id: int, name: str
+) -> Response:
+    rec = get_recording(session, recording_id, user)
+    if name not in DOWNLOADS:
+        raise HTTPException(404, "No such file.")
+    path = _artifact(rec, settings, name)
+    audit.record(
+        session,
+        user=user,
+        action="download",
+        object_type="recording",
+        object_id=rec.id,
+        detail=name,
+    )
+    session.commit()
+    dl = name != "angles.png"
+    return FileResponse(
+        path, media_type=DOWNLOADS[name], filename=f"recording-{rec.id}-{name}" if dl else None
+    )
+
+
+@router.get("/recordings/{recording_id}/overlays/{name}")
+def recording_overlay(
+    session: SessionDep, settings: SettingsDep, user: CurrentUser, recording_id: int, name: str
+) -> Response:
+    rec = get_recording(session, recording_id, user)
+    if "/" in name or not name.endswith((".png", ".jpg")):
+        raise HTTPException(404, "No such file.")
+    return FileResponse(_artifact(rec, settings, f"overlays/{name}"))

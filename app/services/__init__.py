@@ -1,0 +1,1 @@
+"""Service functions: keyword-only, the session first; the caller commits."""

@@ -1,0 +1,107 @@
+"""Healthy subjects and reference versions (build, activate, re-score)."""
+
+from __future__ import annotations
+
+import datetime as dt
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from app.models import (
+    HealthySubject,
+    Recording,
+    ReferenceMember,
+    ReferenceSet,
+    RefStatus,
+    Status,
+    User,
+    utcnow,
+)
+from app.services.patients import FormError, _opt_choice, _opt_int
+
+
+def apply_subject_form(session: Session, *, form: dict[str, str]) -> HealthySubject:
+    code = (form.get("code") or "").strip()
+    if not code or len(code) > 64:
+        raise FormError("The subject code is required (at most 64 characters).")
+    if session.scalar(select(HealthySubject.id).where(HealthySubject.code == code)):
+        raise FormError("A healthy subject with this code already exists.")
+    subject = HealthySubject(
+        code=code,
+        age=_opt_int(form.get("age"), "Age", 1, 120),
+        sex=_opt_choice(form.get("sex"), "Sex", ("female", "male", "other")),
+        dominant_hand=_opt_choice(form.get("dominant_hand"), "Dominant hand", ("left", "right")),
+        notes=(form.get("notes") or "").strip() or None,
+    )
+    session.add(subject)
+    session.flush()
+    return subject
+
+
+def list_subjects(session: Session) -> list[HealthySubject]:
+    return list(session.scalars(select(HealthySubject).order_by(HealthySubject.code)))
+
+
+def analysed_healthy_recordings(session: Session) -> list[Recording]:
+    q = (
+        select(Recording)
+        .where(Recording.healthy_subject_id.is_not(None), Recording.status == Status.done.value)
+        .order_by(Recording.healthy_subject_id, Recording.id)
+    )
+    return list(session.scalars(q))
+
+
+def next_version(session: Session) -> str:
+    n = (session.scalar(select(func.count(ReferenceSet.id))) or 0) + 1
+    return f"R{n:03d}-{dt.date.today():%Y%m%d}"
+
+
+def create_reference_set(
+    session: Session,
+    *,
+    recording_ids: list[int],
+    user: User | None,
+    params: dict[str, object] | None = None,
+    synthetic: bool = False,
+) -> ReferenceSet:
+    """A ``building`` reference row with its members (the caller commits, then enqueues)."""
+    recs = list(session.scalars(select(Recording).where(Recording.id.in_(recording_ids))))
+    recs = [r for r in recs if r.healthy_subject_id is not None and r.status == Status.done.value]
+    if not recs:
+        raise FormError("Select at least one analysed healthy recording.")
+    subjects = {r.healthy_subject_id for r in recs}
+    if len(subjects) < 2:
+        raise FormError("A reference needs recordings from at least two healthy subjects.")
+    ref = ReferenceSet(
+        version=next_version(session),
+        status=RefStatus.building.value,
+        params=params or {},
+        created_by_id=user.id if user else None,
+        synthetic=synthetic or all(r.synthetic for r in recs),
+    )
+    session.add(ref)
+    session.flush()
+    for r in recs:
+        assert r.healthy_subject_id is not None
+        session.add(
+            ReferenceMember(
+                reference_set_id=ref.id, healthy_subject_id=r.healthy_subject_id, recording_id=r.id
+            )
+        )
+    session.flush()
+    return ref
+
+
+def activate(session: Session, *, reference: ReferenceSet) -> None:
+    if reference.status not in (RefStatus.ready.value, RefStatus.retired.value):
+        raise FormError("Only a built (ready or retired) reference can be activated.")
+    for other in session.scalars(
+        select(ReferenceSet).where(ReferenceSet.status == RefStatus.active.value)
+    ):
+        other.status = RefStatus.retired.value
+    reference.status = RefStatus.active.value
+    reference.activated_at = utcnow()
+
+
+def list_references(session: Session) -> list[ReferenceSet]:
+    return list(session.scalars(select(ReferenceSet).order_by(ReferenceSet.id.desc())))

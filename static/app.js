@@ -1,0 +1,78 @@
+// BBT Vision pages: streamed upload with a progress bar, live processing status, Plotly figures.
+(function () {
+  "use strict";
+  const csrf = document.querySelector('meta[name="csrf-token"]').content;
+
+  // Upload: the raw file is the request body (the server streams it to disk); fields in the URL.
+  const form = document.getElementById("upload-form");
+  if (form) {
+    form.addEventListener("submit", function (ev) {
+      ev.preventDefault();
+      const file = document.getElementById("upload-file").files[0];
+      const err = document.getElementById("upload-error");
+      const bar = document.getElementById("upload-progress");
+      const button = document.getElementById("upload-button");
+      err.textContent = "";
+      if (!file) { err.textContent = "Choose a video file."; return; }
+      const params = new URLSearchParams();
+      for (const el of form.elements) {
+        if (el.name && el.name !== "file") params.set(el.name, el.value);
+      }
+      params.set("filename", file.name);
+      const xhr = new XMLHttpRequest();
+      xhr.open("POST", form.dataset.url + "?" + params.toString());
+      xhr.setRequestHeader("X-CSRF-Token", csrf);
+      xhr.setRequestHeader("Content-Type", "application/octet-stream");
+      xhr.setRequestHeader("Accept", "application/json");
+      xhr.upload.onprogress = function (e) {
+        if (e.lengthComputable) bar.style.width = (100 * e.loaded / e.total).toFixed(1) + "%";
+      };
+      xhr.onload = function () {
+        let body = {};
+        try { body = JSON.parse(xhr.responseText); } catch (e) { body = {error: "Upload failed (" + xhr.status + ")."}; }
+        if (xhr.status === 201 && body.ok) { window.location = body.url; return; }
+        button.disabled = false;
+        bar.style.width = "0%";
+        err.textContent = body.error || body.detail || ("Upload failed (" + xhr.status + ").");
+        if (body.existing_url) {
+          const a = document.createElement("a");
+          a.href = body.existing_url; a.textContent = " Open it.";
+          err.appendChild(a);
+        }
+      };
+      xhr.onerror = function () { button.disabled = false; err.textContent = "The connection was lost during the upload."; };
+      button.disabled = true;
+      xhr.send(file);
+    });
+  }
+
+  // Processing status: poll until done or failed, then reload to show results.
+  const status = document.getElementById("status");
+  if (status && !["done", "failed"].includes(status.dataset.status)) {
+    const fill = status.querySelector(".fill");
+    const label = document.getElementById("status-label");
+    const tick = function () {
+      fetch(status.dataset.url, {headers: {Accept: "application/json"}, credentials: "same-origin"})
+        .then(r => r.json())
+        .then(s => {
+          fill.style.width = (100 * s.progress).toFixed(0) + "%";
+          fill.className = "fill " + s.status;
+          label.textContent = s.label;
+          status.dataset.status = s.status;
+          if (s.finished) { window.location.reload(); } else { setTimeout(tick, 1000); }
+        })
+        .catch(() => setTimeout(tick, 3000));
+    };
+    setTimeout(tick, 500);
+  }
+
+  // Figures: every .plot carries its figure as JSON.
+  window.addEventListener("load", function () {
+    if (!window.Plotly) return;
+    document.querySelectorAll(".plot[data-figure]").forEach(function (el) {
+      const fig = JSON.parse(el.dataset.figure);
+      window.Plotly.newPlot(el, fig.data, fig.layout, {responsive: true, displaylogo: false});
+      el.dataset.rendered = "1";
+    });
+  });
+})();
