@@ -61,3 +61,19 @@ class NoPersonError(PoseError):
 
 class CalibrationError(PipelineError):
     code = "calibration_error"
+
+
+class ReferenceSetError(PipelineError):
+    """A healthy reference cannot be built, read or used."""
+
+    code = "reference_error"
+
+
+class ReferenceBuildError(ReferenceSetError):
+    code = "reference_build"
+
+
+class InvalidReferenceError(ReferenceSetError):
+    """The file is not a reference, or its content does not match its hash."""
+
+    code = "invalid_reference"

@@ -1,0 +1,121 @@
+"""``bbt reference build --manifest FILE --out REF`` and ``bbt reference show REF``.
+
+The manifest is a CSV file with a header row; columns (extra columns are ignored):
+
+    folder      an analysis folder written by ``bbt analyze`` or ``bbt synth``, relative to the
+                manifest's own folder (or absolute)
+    subject_id  the healthy subject (leave-subject-out groups recordings by it)
+    condition   optional; only "healthy" rows (or an empty value) may go into a reference
+    severity    optional, informational
+    synthetic   optional 0/1; otherwise read from the folder's summary.json
+
+``bbt synth`` writes such a manifest.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from worker.pipeline.errors import ReferenceBuildError
+
+if TYPE_CHECKING:
+    from worker.pipeline.artifacts import AngleTable
+    from worker.pipeline.reference import ReferenceMember
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("reference", help="build or inspect a healthy reference version")
+    rsub = p.add_subparsers(dest="reference_command", required=True, metavar="ACTION")
+    b = rsub.add_parser("build", help="build a reference from a manifest of healthy folders")
+    b.add_argument("--manifest", required=True, type=Path, help="CSV: folder, subject_id, ...")
+    b.add_argument("--out", required=True, type=Path, help="reference file to write (new)")
+    b.add_argument("--version", default=None, help="version name (default: time + hash)")
+    b.add_argument("--k", type=int, default=None, help="nearest healthy frames (default 15)")
+    b.add_argument("--components", type=int, default=None, help="finger PCs (default 9)")
+    b.add_argument("--umap-neighbors", type=int, default=None, help="UMAP n_neighbors (20)")
+    b.add_argument("--umap-min-dist", type=float, default=None, help="UMAP min_dist (0.2)")
+    b.add_argument("--seed", type=int, default=None, help="UMAP seed (0)")
+    b.set_defaults(func=run_build)
+    s = rsub.add_parser("show", help="print a reference file's summary as JSON")
+    s.add_argument("reference", type=Path)
+    s.set_defaults(func=run_show)
+
+
+def read_manifest(path: Path) -> list[tuple[ReferenceMember, AngleTable]]:
+    """Read a manifest and the angle tables it lists (see the module docstring)."""
+    from worker.pipeline.artifacts import SUMMARY_JSON, read_angles, read_summary
+    from worker.pipeline.reference import ReferenceMember
+
+    if not path.is_file():
+        raise FileNotFoundError(f"No manifest at {path}.")
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows or not {"folder", "subject_id"} <= set(rows[0]):
+        raise ReferenceBuildError(
+            f"{path.name} must be a CSV with at least the columns folder and subject_id."
+        )
+    out = []
+    for n, row in enumerate(rows, start=2):
+        folder = (path.parent / row["folder"].strip()).resolve()
+        subject = (row.get("subject_id") or "").strip()
+        condition = (row.get("condition") or "healthy").strip() or "healthy"
+        if not subject:
+            raise ReferenceBuildError(f"{path.name} line {n}: subject_id is empty.")
+        if condition != "healthy":
+            raise ReferenceBuildError(
+                f"{path.name} line {n}: condition is {condition!r}; a reference is built from "
+                "healthy recordings only."
+            )
+        if not folder.is_dir():
+            raise ReferenceBuildError(f"{path.name} line {n}: no analysis folder at {folder}.")
+        flag = (row.get("synthetic") or "").strip()
+        if flag:
+            synthetic = flag.lower() in ("1", "true", "yes")
+        else:
+            synthetic = (folder / SUMMARY_JSON).is_file() and bool(
+                read_summary(folder).get("synthetic", False)
+            )
+        member = ReferenceMember(subject_id=subject, recording_id=folder.name, synthetic=synthetic)
+        out.append((member, read_angles(folder)))
+    return out
+
+
+def run_build(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from worker.pipeline.reference import ReferenceParams, build_reference, save_reference
+
+    if args.out.exists():
+        raise ReferenceBuildError(f"{args.out} exists; reference versions are immutable.")
+    members = read_manifest(args.manifest)
+    params = ReferenceParams()
+    for field, value in (
+        ("k", args.k),
+        ("n_components", args.components),
+        ("umap_neighbors", args.umap_neighbors),
+        ("umap_min_dist", args.umap_min_dist),
+        ("seed", args.seed),
+    ):
+        if value is not None:
+            params = replace(params, **{field: value})  # fmt: skip
+
+    def progress(stage: str, frac: float) -> None:
+        if frac == 0.0:
+            print(f"{stage}...", file=sys.stderr)
+
+    ref = build_reference(members, params, progress, version=args.version)
+    save_reference(ref, args.out)
+    print(json.dumps({"written": str(args.out), **ref.summary()}, indent=2))
+    return 0
+
+
+def run_show(args: argparse.Namespace) -> int:
+    from worker.pipeline.reference import load_reference
+
+    print(json.dumps(load_reference(args.reference).summary(), indent=2))
+    return 0
