@@ -71,9 +71,31 @@ def run(args: argparse.Namespace) -> int:
 
 
 def resolve_calibration(args: argparse.Namespace) -> Calibration:
-    """--pitch wins; otherwise uncalibrated (automatic calibration plugs in here)."""
+    """--pitch wins; otherwise the automatic box calibration, uncalibrated if that fails.
+
+    A failed or low-confidence automatic calibration falls back to uncalibrated (pitch 0,
+    flagged) with a warning on stderr, so the analysis still runs.
+    """
     from worker.pipeline.analysis import Calibration
 
     if args.pitch is not None:
         return Calibration(pitch_deg=args.pitch, roll_deg=args.roll, method="given", confidence=1.0)
-    return Calibration(pitch_deg=None)
+    from worker.pipeline.calibration import CalibrationParams, calibrate_video
+    from worker.pipeline.errors import CalibrationError
+
+    params = CalibrationParams()
+    try:
+        cal = calibrate_video(args.video, method="auto", params=params)
+    except CalibrationError as exc:
+        print(f"warning: automatic calibration failed: {exc.reason}", file=sys.stderr)
+        return Calibration(pitch_deg=None, details={"auto_error": exc.reason})
+    if cal.confidence < params.min_confidence:
+        print(
+            f"warning: automatic calibration has low confidence ({cal.confidence:.2f}, pitch "
+            f"{cal.pitch_deg:.1f}°); running uncalibrated. Calibrate by hand with "
+            "`bbt calibrate --method corners` and pass --pitch/--roll.",
+            file=sys.stderr,
+        )
+        auto = {"pitch_deg": cal.pitch_deg, "confidence": cal.confidence}
+        return Calibration(pitch_deg=None, details={"auto": auto})
+    return cal

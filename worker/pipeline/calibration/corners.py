@@ -62,6 +62,8 @@ def order_corners(corners_px: np.ndarray) -> np.ndarray:
     pts = np.asarray(corners_px, float).reshape(-1, 2)
     if pts.shape != (4, 2) or not np.isfinite(pts).all():
         raise CalibrationError("Give exactly four box corners as x,y pixel pairs.")
+    if min(np.linalg.norm(pts[i] - pts[j]) for i in range(4) for j in range(i)) < 2.0:
+        raise CalibrationError("The four corners do not outline the box; click them again.")
     c = pts.mean(axis=0)
     ring = pts[np.argsort(np.arctan2(pts[:, 1] - c[1], pts[:, 0] - c[0]))]  # clockwise on screen
     lengths = np.linalg.norm(np.roll(ring, -1, axis=0) - ring, axis=1)

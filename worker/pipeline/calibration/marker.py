@@ -48,7 +48,7 @@ class MarkerParams:
     dictionary: str = "DICT_ARUCO_MIP_36h12"
     marker_id: int | None = None
     placement: Placement = "table"
-    upscales: tuple[float, ...] = (1.0, 3.0)
+    upscales: tuple[float, ...] = (3.0, 1.0)
     max_side_px: int = 2400
     focal_px: float | None = None
     hfov_prior_deg: float = 65.0

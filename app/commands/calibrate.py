@@ -1,0 +1,65 @@
+"""``bbt calibrate VIDEO_OR_IMAGE [--method auto|marker|corners] [--corners x1,y1,...,x4,y4]``.
+
+Prints one JSON object: pitch_deg, roll_deg, confidence, method, best_frame and the overlay
+details (box outline, horizon) in image pixels.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def _corners(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.replace(";", ",").split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            "corners must be numbers: x1,y1,x2,y2,x3,y3,x4,y4"
+        ) from None
+    if len(values) != 8:
+        raise argparse.ArgumentTypeError(
+            f"corners needs 8 numbers (4 x,y pairs), got {len(values)}"
+        )
+    return values
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("calibrate", help="camera pitch and roll from the BBT box")
+    p.add_argument("source", type=Path, help="a recording or a still image")
+    p.add_argument("--method", default="auto", choices=("auto", "marker", "corners"))
+    p.add_argument("--corners", type=_corners, default=None,
+                   help="top-rim corners x1,y1,...,x4,y4 in pixels (--method corners)")  # fmt: skip
+    p.add_argument("--focal", type=float, default=None, help="focal length in pixels, if known")
+    p.add_argument("--marker-id", type=int, default=None, help="ArUco id (default: any)")
+    p.add_argument("--marker-dict", default="DICT_ARUCO_MIP_36h12", help="cv2.aruco dictionary")
+    p.add_argument("--marker-on", default="table", choices=("table", "front"),
+                   help="where the marker lies")  # fmt: skip
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from worker.pipeline.calibration import CalibrationParams, calibrate_video
+
+    if not args.source.is_file():
+        raise FileNotFoundError(f"{args.source} does not exist")
+    options: dict[str, object] = {
+        "corners": {"corners": args.corners},
+        "marker": {"marker_id": args.marker_id, "dictionary": args.marker_dict,
+                   "placement": args.marker_on},
+        "auto": {},
+    }[args.method]  # fmt: skip
+    cal = calibrate_video(
+        args.source, method=args.method, params=CalibrationParams(focal_px=args.focal), **options
+    )
+    out = {
+        "pitch_deg": None if cal.pitch_deg is None else round(cal.pitch_deg, 3),
+        "roll_deg": round(cal.roll_deg, 3),
+        "confidence": cal.confidence,
+        "method": cal.method,
+        "best_frame": cal.details.get("best_frame"),
+        "details": cal.details,
+    }
+    print(json.dumps(out))
+    return 0

@@ -1,0 +1,96 @@
+"""``bbt calibrate`` JSON output and one-line errors; calibrate_video on a real mp4 file."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from app.cli import main
+from app.commands.analyze import resolve_calibration
+from worker.pipeline.calibration import SamplingParams, calibrate_video, sample_indices
+from worker.pipeline.calibration.scenes import SceneParams, render_scene
+
+PARAMS = SceneParams(size=(480, 270))
+
+
+@pytest.fixture(scope="module")
+def scene_files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
+    d = tmp_path_factory.mktemp("calib")
+    scene = render_scene(23, PARAMS, n_frames=8)
+    png = d / "scene.png"
+    cv2.imwrite(str(png), cv2.cvtColor(scene.frames[0], cv2.COLOR_RGB2BGR))
+    mp4 = d / "scene.mp4"
+    w, h = PARAMS.size
+    out = cv2.VideoWriter(str(mp4), cv2.VideoWriter_fourcc(*"mp4v"), 2.0, (w, h))
+    for f in scene.frames:
+        out.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+    out.release()
+    return {"png": png, "mp4": mp4, "scene": scene}
+
+
+def test_cli_auto_prints_json(scene_files, capsys) -> None:  # type: ignore[no-untyped-def]
+    assert main(["calibrate", str(scene_files["png"])]) == 0
+    out = json.loads(capsys.readouterr().out)
+    scene = scene_files["scene"]
+    assert set(out) >= {"pitch_deg", "roll_deg", "confidence", "method", "best_frame"}
+    assert out["method"] == "auto" and out["best_frame"] == 0
+    assert out["pitch_deg"] == pytest.approx(scene.camera.pitch_deg, abs=4.0)
+    assert len(out["details"]["box_corners_px"]) == 4
+
+
+def test_cli_corners(scene_files, capsys) -> None:  # type: ignore[no-untyped-def]
+    scene = scene_files["scene"]
+    text = ",".join(f"{v:.2f}" for v in scene.corners_px.ravel())
+    assert (
+        main(["calibrate", str(scene_files["png"]), "--method", "corners", "--corners", text]) == 0
+    )
+    out = json.loads(capsys.readouterr().out)
+    assert out["method"] == "corners"
+    assert out["pitch_deg"] == pytest.approx(scene.camera.pitch_deg, abs=0.2)
+    assert out["roll_deg"] == pytest.approx(scene.camera.roll_deg, abs=0.2)
+
+
+def test_cli_errors_are_one_line(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.full((200, 300, 3), 90, np.uint8))
+    assert main(["calibrate", str(blank)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "\n" not in err
+    assert main(["calibrate", str(tmp_path / "missing.mp4")]) == 2
+    assert main(["calibrate", str(blank), "--method", "corners"]) == 2
+    assert "four box corners" in capsys.readouterr().err
+    not_video = tmp_path / "x.mp4"
+    not_video.write_text("hello")
+    assert main(["calibrate", str(not_video)]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_calibrate_video_on_sampled_frames(scene_files) -> None:  # type: ignore[no-untyped-def]
+    cal = calibrate_video(scene_files["mp4"])
+    scene = scene_files["scene"]
+    assert cal.method == "auto" and cal.pitch_deg is not None
+    assert cal.pitch_deg == pytest.approx(scene.camera.pitch_deg, abs=2.0)
+    assert cal.details["frames_used"] >= 4
+    json.dumps(cal.details)  # serialisable for the web page
+
+
+def test_sampling_is_bounded() -> None:
+    idx = sample_indices(60.0, SamplingParams())
+    assert len(idx) == 30 and idx == sorted(idx) and idx[-1] < 60 * 22
+    assert len(sample_indices(2.0, SamplingParams())) == 10
+
+
+def test_analyze_falls_back_to_uncalibrated(scene_files, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    ok = resolve_calibration(argparse.Namespace(pitch=None, roll=0.0, video=scene_files["mp4"]))
+    assert ok.method == "auto" and ok.pitch_deg is not None
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.full((200, 300, 3), 90, np.uint8))
+    cal = resolve_calibration(argparse.Namespace(pitch=None, roll=0.0, video=blank))
+    assert cal.pitch_deg is None and "calibration" in capsys.readouterr().err
+    given = resolve_calibration(argparse.Namespace(pitch=12.0, roll=1.0, video=blank))
+    assert (given.pitch_deg, given.method) == (12.0, "given")

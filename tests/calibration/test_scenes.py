@@ -1,0 +1,82 @@
+"""Known answers: the automatic default on rendered BBT scenes none of which were used for tuning.
+
+Tuning used seeds 1000 and up; these are seeds 0-49. Issue 5's targets: median |pitch error|
+≤ 1.5°, 95th percentile ≤ 4°, box-mask mIoU ≥ 0.90.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from worker.pipeline.calibration import calibrate_frames
+from worker.pipeline.calibration.geometry import fit_box
+from worker.pipeline.calibration.masks import ConsensusParams, consensus, create_segmenter, iou
+from worker.pipeline.calibration.scenes import SceneParams, render_scene
+from worker.pipeline.kinematics import camera_to_world
+
+log = logging.getLogger(__name__)
+SEEDS = range(50)
+PARAMS = SceneParams(size=(480, 270))
+N_FRAMES = 4
+
+
+@pytest.fixture(scope="module")
+def results() -> dict[str, np.ndarray]:
+    seg = create_segmenter("wood_color")
+    pitch_err, roll_err, ious, conf = [], [], [], []
+    for seed in SEEDS:
+        scene = render_scene(seed, PARAMS, n_frames=N_FRAMES)
+        frames = list(enumerate(scene.frames))
+        cal = calibrate_frames(frames)
+        con = consensus([seg.segment(f) for f in scene.frames], ConsensusParams())
+        assert cal.pitch_deg is not None
+        pitch_err.append(cal.pitch_deg - scene.camera.pitch_deg)
+        roll_err.append(cal.roll_deg - scene.camera.roll_deg)
+        ious.append(iou(con.box, scene.mask > 0))
+        conf.append(cal.confidence)
+    out = {k: np.array(v) for k, v in
+           (("pitch", pitch_err), ("roll", roll_err), ("iou", ious), ("conf", conf))}  # fmt: skip
+    a = np.abs(out["pitch"])
+    log.warning("calibration on %d scenes: |pitch err| median %.2f p95 %.2f max %.2f; |roll err| "
+                "median %.2f; box mIoU %.3f", len(a), np.median(a), np.percentile(a, 95), a.max(),
+                np.median(np.abs(out["roll"])), out["iou"].mean())  # fmt: skip
+    return out
+
+
+def test_pitch_error(results: dict[str, np.ndarray]) -> None:
+    err = np.abs(results["pitch"])
+    assert len(err) >= 50
+    assert np.median(err) <= 1.5
+    assert np.percentile(err, 95) <= 4.0
+
+
+def test_box_mask_miou(results: dict[str, np.ndarray]) -> None:
+    assert results["iou"].mean() >= 0.90
+
+
+def test_roll_and_confidence(results: dict[str, np.ndarray]) -> None:
+    assert np.median(np.abs(results["roll"])) <= 3.0
+    assert np.median(results["conf"]) >= 0.5
+
+
+def test_renderer_uses_the_kinematics_convention() -> None:
+    scene = render_scene(3, PARAMS)
+    cam = scene.camera
+    assert np.allclose(cam.rotation, camera_to_world(cam.pitch_deg, cam.roll_deg))
+    # The optical axis points down by the pitch: its world y (down) component is sin(pitch).
+    axis = cam.rotation @ [0, 0, 1.0]
+    assert axis[1] == pytest.approx(np.sin(np.radians(cam.pitch_deg)))
+    # Ground truth: front face (1) below the rest of the box (2) in the image.
+    ys1, ys2 = np.nonzero(scene.mask == 1)[0], np.nonzero(scene.mask == 2)[0]
+    assert ys1.mean() > ys2.mean()
+
+
+def test_fit_on_the_true_mask_round_trips() -> None:
+    scene = render_scene(11, PARAMS)
+    fit = fit_box(scene.mask > 0)
+    assert fit.pose.pitch_deg == pytest.approx(scene.camera.pitch_deg, abs=2.0)
+    # Roll is less well constrained by the silhouette than pitch (it trades off against the
+    # box's yaw); it is checked in aggregate in test_roll_and_confidence.
