@@ -69,6 +69,7 @@ class CalibrationParams:
         sampling: which frames are used.
         focal_px: focal length if known (pixels at the frame's size), for corners and marker.
         min_confidence: below this an automatic result is flagged for manual calibration.
+        consensus_px: masks are filtered and voted at this long side (pixels).
     """
 
     segmenter: str = "wood_color"
@@ -79,6 +80,7 @@ class CalibrationParams:
     sampling: SamplingParams = field(default_factory=SamplingParams)
     focal_px: float | None = None
     min_confidence: float = 0.5
+    consensus_px: int = 480
 
 
 Frames = Sequence[tuple[int, np.ndarray]]
@@ -151,6 +153,14 @@ def _overlay(
 # Methods
 
 
+def _resize_mask(mask: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    import cv2
+
+    if (mask.shape[1], mask.shape[0]) == size:
+        return mask
+    return cv2.resize(mask, size, interpolation=cv2.INTER_NEAREST)
+
+
 def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
     """The paper's pipeline on sampled frames: masks -> consensus -> point map -> pitch.
 
@@ -171,16 +181,20 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
         raise CalibrationError("No frames to calibrate from.")
     t0 = time.perf_counter()
     seg = create_segmenter(params.segmenter, **dict(params.segmenter_options))
-    masks = [seg.segment(rgb) for _, rgb in frames]
+    h, w = frames[0][1].shape[:2]
+    # Filter and vote at a working resolution (the masks' detail is far below 1080p), then
+    # bring the voted mask back to the frame's size for the point map.
+    scale = min(1.0, params.consensus_px / max(h, w))
+    small = (max(1, round(w * scale)), max(1, round(h * scale)))
+    masks = [_resize_mask(seg.segment(rgb), small) for _, rgb in frames]
     con = consensus(masks, params.consensus or ConsensusParams())
     index, best_rgb = frames[con.best]
     source = create_point_map_source(params.point_map, **dict(params.point_map_options))
-    pm = source.point_map(best_rgb, con.mask)
+    pm = source.point_map(best_rgb, _resize_mask(con.mask, (w, h)))
     roll = float(pm.details.get("roll_deg", 0.0))
     pitch = estimate_pitch(pm.points, pm.front, roll)
     keep_frac = float(con.kept.mean())
     confidence = float(pm.confidence * min(1.0, keep_frac / 0.3))
-    h, w = best_rgb.shape[:2]
     focal = float(pm.details.get("focal_px", (w / 2) / math.tan(math.radians(32.5))))
     outline = pm.details.get("box_corners_px")
     details = {

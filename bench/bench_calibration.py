@@ -1,0 +1,88 @@
+"""Calibration cost per recording vs the pose stage (target: calibration ≤ 10 % of pose time).
+
+Makes a 1080p clip from a rendered BBT scene (the patient's arm moving over the box), runs the
+automatic calibration on it (sampled frames: at most 30, decoded through video.iter_frames),
+and times the pose backend on a sample of the same frames, scaled to the whole recording.
+
+    .venv/bin/python bench/bench_calibration.py [--seconds 20] [--pose-frames 30] [--seed 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from worker.pipeline import video
+from worker.pipeline.calibration import calibrate_video
+from worker.pipeline.calibration.scenes import SceneParams, _paint_arm, render_scene
+from worker.pipeline.pose.base import create_estimator
+
+FPS = 22.0
+
+
+def make_clip(path: Path, seconds: float, seed: int) -> tuple[float, float]:
+    """Write a 1080p mp4; returns the scene's true (pitch, roll)."""
+    scene = render_scene(seed, SceneParams(size=(1920, 1080), occluders=False))
+    base = scene.frames[0]
+    rng = np.random.default_rng(seed)
+    out = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), FPS, (1920, 1080))
+    n = round(seconds * FPS)
+    for k in range(n):
+        img = base.copy()
+        _paint_arm(img, scene.corners_px, rng, phase=2 * np.pi * k / 44)
+        out.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+    out.release()
+    return scene.camera.pitch_deg, scene.camera.roll_deg
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--pose-frames", type=int, default=30)
+    ap.add_argument("--seed", type=int, default=5)
+    ap.add_argument("--backend", default="mediapipe")
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    with tempfile.TemporaryDirectory() as tmp:
+        clip = Path(tmp) / "bbt_1080p.mp4"
+        pitch, roll = make_clip(clip, args.seconds, args.seed)
+        info = video.probe(clip)
+        t0 = time.perf_counter()
+        cal = calibrate_video(clip, info)
+        calib_s = time.perf_counter() - t0
+
+        est = create_estimator(args.backend)
+        frames = [f.rgb for f in video.iter_frames(clip, info, stop_index=args.pose_frames)]
+        est.reset()
+        est.estimate(frames[0], "right")  # warm-up
+        t0 = time.perf_counter()
+        for rgb in frames:
+            est.estimate(rgb, "right")
+        per_frame = (time.perf_counter() - t0) / len(frames)
+    total = video.expected_frame_count(info, video.VideoParams())
+    pose_s = per_frame * total
+    assert cal.pitch_deg is not None
+    rows = [
+        ("recording", f"{info.width}x{info.height}, {info.duration_s:.1f} s, {total} frames"),
+        ("true pitch / roll (deg)", f"{pitch:.2f} / {roll:.2f}"),
+        ("estimated pitch / roll (deg)", f"{cal.pitch_deg:.2f} / {cal.roll_deg:.2f}"),
+        ("confidence", f"{cal.confidence:.2f}"),
+        ("calibration frames used", str(cal.details.get("frames_used"))),
+        ("calibration s (decode + masks + fit)", f"{calib_s:.2f}"),
+        ("  of which masks + fit s", f"{cal.details.get('seconds', float('nan')):.2f}"),
+        (f"pose s ({args.backend}, 1 process, {per_frame * 1000:.0f} ms/frame)", f"{pose_s:.1f}"),
+        ("calibration / pose", f"{100 * calib_s / pose_s:.1f} %  (target <= 10 %)"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    for k, v in rows:
+        print(f"{k:<{width}}  {v}")
+
+
+if __name__ == "__main__":
+    main()
