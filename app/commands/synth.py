@@ -22,6 +22,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--severity", type=float, default=0.5, help="0 = healthy .. 1 = marked")
     p.add_argument("--seed", type=int, default=0, help="different seeds = different subjects")
     p.add_argument("--seconds", type=float, default=60.0, help="seconds per recording (60)")
+    p.add_argument("--hand", choices=("left", "right"), default=None,
+                   help="force the tested hand (default: each subject's own)")  # fmt: skip
     p.add_argument("--no-plot", action="store_true", help="skip angles.png (faster)")
     p.add_argument("--out", type=Path, default=None, help="output folder")
     p.add_argument("--list-conditions", action="store_true", help="name the conditions, exit")
@@ -47,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         duration_s=args.seconds,
         plot=not args.no_plot,
+        hand=args.hand,
     )
     print(f"wrote {args.subjects} SYNTHETIC recording(s) and {manifest}")
     return 0

@@ -164,3 +164,18 @@ def test_load_refuses_corrupted_and_foreign_files(ref, tmp_path) -> None:
             reference.load_reference(tmp_path / name)
     with pytest.raises(FileNotFoundError):
         reference.load_reference(tmp_path / "missing.bbtref")
+
+
+def test_leave_subject_out_groups_by_subject_not_by_recording() -> None:
+    from worker.pipeline import synth
+
+    recs = [synth.synthetic_recording(21, i, duration_s=4.0) for i in range(4)]
+    recs.append(synth.synthetic_recording(21, 0, duration_s=4.0, take=1))  # subject 0 again
+    pairs = [(ReferenceMember(r.subject.subject_id, r.recording_id, True), r.table()) for r in recs]
+    ref = reference.build_reference(pairs, ReferenceParams(umap_neighbors=5))
+    assert len(ref.members) == 5 and len(ref.subjects) == 4
+    expect = _brute_force_lso(ref.healthy_features, ref.healthy_subject, ref.params.k)
+    np.testing.assert_allclose(ref.healthy_frame_distance, expect)
+    by_recording = _brute_force_lso(ref.healthy_features, ref.healthy_recording, ref.params.k)
+    take0 = ref.healthy_recording == 0
+    assert (by_recording[take0] < expect[take0]).mean() > 0.9  # the other take would leak

@@ -35,6 +35,16 @@ def test_kinematics_recovers_the_driving_angles(hand: str) -> None:
     assert np.median(np.abs(got[:, 14] - shoulder)) < 5.0
 
 
+def test_the_tested_hand_can_be_forced() -> None:
+    index = _index_with_hand(5, "right")
+    rec = synth.synthetic_recording(5, index, duration_s=3.0, hand="left")
+    assert rec.subject.hand == rec.pose.hand == "left"
+    same = synth.synthetic_recording(5, index, duration_s=3.0)
+    ok = rec.angles.valid & same.angles.valid
+    diff = np.abs(rec.angles.values[ok] - same.angles.values[ok])
+    assert np.median(diff) < 1.5  # mirrored body, same angles up to keypoint noise
+
+
 def test_subjects_differ_across_seeds_and_repeat_within_one() -> None:
     a, b = synth.make_subject(1, 0), synth.make_subject(2, 0)
     assert a.subject_id != b.subject_id

@@ -218,9 +218,10 @@ class Reference:
 
 
 def _nn_index(x: np.ndarray) -> Any:
+    """Exact Euclidean k-NN over (N, F) rows; queries run on every core (threads)."""
     from sklearn.neighbors import NearestNeighbors
 
-    return NearestNeighbors(algorithm="kd_tree", leaf_size=40).fit(x)
+    return NearestNeighbors(algorithm="kd_tree", leaf_size=40, n_jobs=-1).fit(x)
 
 
 def fit_pca(finger: np.ndarray, n_components: int) -> tuple[np.ndarray, ...]:

@@ -25,7 +25,7 @@ import csv
 import logging
 import zlib
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -400,6 +400,7 @@ def synthetic_recording(
     severity: float = 0.0,
     duration_s: float = 60.0,
     take: int = 0,
+    hand: Hand | None = None,
 ) -> SyntheticRecording:
     """Generate subject ``index`` of ``seed`` doing one BBT minute under ``condition``.
 
@@ -408,6 +409,7 @@ def synthetic_recording(
         condition: "healthy" or a key of CONDITIONS; severity: 0 = healthy, 1 = marked.
         duration_s: length of the recording, seconds (22 fps).
         take: a repeat number, for several recordings of one subject and condition.
+        hand: force the tested hand; None = the subject's own (85 % right).
 
     Returns:
         The recording, its PoseSequence and its angles (through ``kinematics.compute_angles``).
@@ -416,22 +418,26 @@ def synthetic_recording(
         raise ValueError(f"duration_s must be > 0, got {duration_s}")
     severity = 0.0 if condition == HEALTHY else float(severity)
     subject = make_subject(seed, index)
+    if hand is not None:
+        if hand not in ("left", "right"):
+            raise ValueError(f"hand must be 'left' or 'right', got {hand!r}")
+        subject = replace(subject, hand=hand)
     plan = _plan(subject, condition, severity)
     tag = zlib.crc32(f"{condition}:{severity:g}:{take}".encode())
     rng = np.random.default_rng([seed, index, 2, tag])
     times, channels, finger = drive_angles(plan, duration_s, rng)
-    body, hand = forward_kinematics(channels, finger, subject.scale, subject.hand_scale)
+    body, hand_pts = forward_kinematics(channels, finger, subject.scale, subject.hand_scale)
     if subject.hand == "left":
-        body, hand = _mirror(body, hand)
+        body, hand_pts = _mirror(body, hand_pts)
     T = len(times)
     body = body + rng.normal(0.0, 0.002, body.shape)
-    hand = hand + rng.normal(0.0, 0.0004, hand.shape)
-    hand[:, 0] = body[:, BODY_INDEX[f"{subject.hand}_wrist"]]  # hand wrist on the body wrist
+    hand_pts = hand_pts + rng.normal(0.0, 0.0004, hand_pts.shape)
+    hand_pts[:, 0] = body[:, BODY_INDEX[f"{subject.hand}_wrist"]]  # wrist on the body wrist
     pitch = float(rng.uniform(15.0, 35.0))
     R = camera_to_world(pitch)
-    body_cam, hand_cam = body @ R, hand @ R  # camera = R.T @ world, row-vector form
+    body_cam, hand_cam = body @ R, hand_pts @ R  # camera = R.T @ world, row-vector form
     cam_pos = np.array([0.0, -0.6, -1.25])  # camera above the table, in front of the subject
-    body_img, hand_img = _project((body - cam_pos) @ R), _project((hand - cam_pos) @ R)
+    body_img, hand_img = _project((body - cam_pos) @ R), _project((hand_pts - cam_pos) @ R)
     vis = np.clip(rng.normal(0.93, 0.03, (T, J_BODY)), 0.0, 1.0)
     score = np.clip(rng.normal(0.92, 0.03, T), 0.0, 1.0)
     notes = [""] * T
@@ -547,6 +553,7 @@ def write_synthetic_set(
     seed: int,
     duration_s: float = 60.0,
     plot: bool = True,
+    hand: Hand | None = None,
 ) -> Path:
     """Write ``subjects`` synthetic recordings (one analysis folder each) and a manifest.
 
@@ -558,6 +565,7 @@ def write_synthetic_set(
         seed: different seeds make different subjects (and subject ids).
         duration_s: seconds per recording.
         plot: also write angles.png (the slow part).
+        hand: force the tested hand of every recording; None = each subject's own.
 
     Returns:
         The manifest path. Columns: folder (relative to the manifest), subject_id, condition,
@@ -574,7 +582,7 @@ def write_synthetic_set(
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = []
     for i in range(subjects):
-        rec = synthetic_recording(seed, i, condition, severity, duration_s)
+        rec = synthetic_recording(seed, i, condition, severity, duration_s, hand=hand)
         write_recording(rec, out_dir / rec.recording_id, plot=plot)
         rows.append((rec.recording_id, rec.subject.subject_id, condition, f"{rec.severity:g}", 1))
         log.info("synth: wrote %s", rec.recording_id)
