@@ -135,3 +135,20 @@ def test_as_dict_is_json_without_arrays(ref: Reference) -> None:
     assert json.loads(json.dumps(out)) == out
     assert set(out) >= {"score", "D", "B", "percentile", "frames_used", "reference_version"}
     assert out["synthetic_reference"] is True
+
+
+def test_fuzzy_membership_matches_umaps_own(ref: Reference) -> None:
+    from umap.umap_ import compute_membership_strengths, smooth_knn_dist
+
+    t = synth.synthetic_recording(TEST_SEED, 1, duration_s=3.0).table()
+    feats = scoring.features(t.values[t.valid], ref)
+    dists, idx = ref.umap_index().kneighbors(feats, 20)
+    dists[0, 0] = 0.0  # an exact match gets weight 1
+    d32 = dists.astype(np.float32)
+    sigmas, rhos = smooth_knn_dist(d32, 20.0, local_connectivity=0.0)
+    _, _, vals, _ = compute_membership_strengths(
+        idx.astype(np.int32), d32, sigmas, rhos, bipartite=True
+    )
+    ours = scoring.fuzzy_membership(dists, 20)
+    np.testing.assert_allclose(ours.ravel(), vals, rtol=2e-3, atol=1e-6)
+    assert ours[0, 0] == 1.0

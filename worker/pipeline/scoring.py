@@ -116,9 +116,10 @@ def umap_transform(feats: np.ndarray, ref: Reference) -> np.ndarray:
     """Place new frames in the reference's UMAP embedding (the embedding stays fixed).
 
     The same steps as ``umap.UMAP.transform`` (fuzzy membership to the n_neighbors nearest
-    training frames, weighted-mean initialisation, 100 / 30 epochs of SGD against the fixed
-    training embedding, seeded), with exact neighbours from sklearn instead of an NNDescent
-    index, so the reference file holds only arrays and nothing is JIT-compiled per index.
+    training frames, weighted-mean initialisation, 100 / 30 epochs of UMAP's own SGD against
+    the fixed training embedding, seeded), with exact neighbours from sklearn instead of an
+    NNDescent index, so the reference file holds only arrays (no pickle) and only UMAP's
+    single-threaded layout step is JIT-compiled (once per process, see ``warm_up``).
 
     Args:
         feats: (T, F) features, degrees.
@@ -134,17 +135,15 @@ def umap_transform(feats: np.ndarray, ref: Reference) -> np.ndarray:
     from scipy.sparse import coo_matrix
     from sklearn.utils import check_random_state
     from umap.layouts import optimize_layout_euclidean
-    from umap.umap_ import compute_membership_strengths, make_epochs_per_sample, smooth_knn_dist
+    from umap.umap_ import make_epochs_per_sample
 
     train_emb = np.ascontiguousarray(ref.healthy_umap, dtype=np.float32)
     n_train = train_emb.shape[0]
     n_nb = min(ref.params.umap_neighbors, n_train - 1)
     dists, idx = ref.umap_index().kneighbors(feats, n_nb)
-    dists = dists.astype(np.float32, order="C")
-    idx = idx.astype(np.int32, order="C")
-    sigmas, rhos = smooth_knn_dist(dists, float(n_nb), local_connectivity=0.0)
-    rows, cols, vals, _ = compute_membership_strengths(idx, dists, sigmas, rhos, bipartite=True)
-    graph = coo_matrix((vals, (rows, cols)), shape=(len(feats), n_train)).tocsr()
+    vals = fuzzy_membership(dists, n_nb)
+    rows = np.repeat(np.arange(len(feats)), n_nb)
+    graph = coo_matrix((vals.ravel(), (rows, idx.ravel())), shape=(len(feats), n_train)).tocsr()
     graph.eliminate_zeros()
     init = _init_from_graph(graph, train_emb)
     n_epochs = 100 if graph.shape[0] <= 10_000 else 30
@@ -173,6 +172,44 @@ def umap_transform(feats: np.ndarray, ref: Reference) -> np.ndarray:
         tqdm_kwds={"disable": True},
     )
     return np.asarray(emb, dtype=float)
+
+
+def fuzzy_membership(dists: np.ndarray, k: int, n_iter: int = 64) -> np.ndarray:
+    """UMAP's membership strength of a new point to each of its k nearest training points.
+
+    ``umap.umap_.smooth_knn_dist`` + ``compute_membership_strengths`` as ``transform`` calls
+    them (local connectivity 0, so rho = 0), vectorised in numpy: per row, binary-search sigma
+    so that Σ_{j≥1} exp(−d_j / sigma) = log2(k), then w_j = exp(−d_j / sigma) (1 where d_j = 0).
+
+    Args:
+        dists: (T, k) sorted distances to the nearest training points.
+        k: the number of neighbours UMAP was fitted with.
+
+    Returns:
+        (T, k) weights in (0, 1].
+    """
+    d = np.asarray(dists, dtype=np.float64)
+    target = np.log2(k)
+    tail = d[:, 1:]
+    n = len(d)
+    lo, hi, mid = np.zeros(n), np.full(n, np.inf), np.ones(n)
+    done = np.zeros(n, dtype=bool)
+    for _ in range(n_iter):
+        with np.errstate(over="ignore"):
+            psum = np.where(tail > 0, np.exp(-tail / mid[:, None]), 1.0).sum(axis=1)
+        done |= np.abs(psum - target) < 1e-5
+        above = ~done & (psum > target)
+        below = ~done & ~(psum > target)
+        hi = np.where(above, mid, hi)
+        lo = np.where(below, mid, lo)
+        halve = (lo + hi) / 2.0
+        mid = np.where(above, halve, np.where(below, np.where(np.isinf(hi), mid * 2.0, halve), mid))
+        if done.all():
+            break
+    sigma = np.maximum(mid, 1e-3 * d.mean()) if d.size else mid
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = np.where((d <= 0) | (sigma[:, None] == 0), 1.0, np.exp(-d / sigma[:, None]))
+    return np.asarray(w)
 
 
 def _init_from_graph(graph: Any, train_emb: np.ndarray) -> np.ndarray:
