@@ -19,6 +19,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import cv2
@@ -79,6 +80,15 @@ def box_faces(
     ]
 
 
+def _face_local() -> np.ndarray:
+    """(6, 4, 3) corners of ``box_faces`` in box coordinates (length, height, depth)."""
+    out = []
+    for _, o, a, b in box_faces(0.0, np.zeros(3)):
+        quad = np.array([o, o + a, o + a + b, o + b])
+        out.append(quad * [1.0, -1.0, 1.0])  # world y is down; box height is up
+    return np.array(out)
+
+
 def box_corners(yaw_deg: float, center: np.ndarray) -> np.ndarray:
     """(4, 3) world top-rim corners: front-left, front-right, back-right, back-left."""
     ex, ez, up = box_axes(yaw_deg)
@@ -132,11 +142,11 @@ class BoxPose:
     focal_px: float
     size: tuple[int, int]
 
-    @property
+    @cached_property
     def K(self) -> np.ndarray:  # noqa: N802 - the usual name of the intrinsic matrix
         return intrinsics(self.focal_px, self.size)
 
-    @property
+    @cached_property
     def rotation(self) -> np.ndarray:
         return camera_to_world(self.pitch_deg, self.roll_deg)
 
@@ -152,13 +162,11 @@ class BoxPose:
         uvw = cam @ self.K.T
         return uvw[:, :2] / np.maximum(uvw[:, 2:3], 1e-6)
 
-    def face_polygons(self) -> list[tuple[str, np.ndarray]]:
-        """Each face's projected quadrilateral, (4, 2) pixels."""
-        out = []
-        for name, o, a, b in box_faces(self.yaw_deg, self.box_center()):
-            quad = np.array([o, o + a, o + a + b, o + b])
-            out.append((name, self.project(quad)))
-        return out
+    def face_polygons(self) -> np.ndarray:
+        """Each face's projected quadrilateral, (6, 4, 2) pixels, in ``box_faces`` order."""
+        ex, ez, up = box_axes(self.yaw_deg)
+        world = self.box_center() + _FACE_LOCAL @ np.stack([ex, up, ez])  # (6, 4, 3)
+        return self.project(world.reshape(-1, 3)).reshape(6, 4, 2)
 
     def corners_px(self) -> np.ndarray:
         """(4, 2) top-rim corners in the image (front-left, front-right, back-right, back-left)."""
@@ -186,9 +194,8 @@ def render_silhouette(
     w, h = x1 - x0, y1 - y0
     ss = supersample
     fine = np.zeros((h * ss, w * ss), np.uint8)
-    for _, quad in pose.face_polygons():
-        quad = quad - [x0, y0]
-        pts = np.round(((quad + 0.5) * ss - 0.5) * 16).astype(np.int32)
+    quads = np.round(((pose.face_polygons() - [x0, y0] + 0.5) * ss - 0.5) * 16).astype(np.int32)
+    for pts in quads:
         cv2.fillPoly(fine, [pts], (255,), lineType=cv2.LINE_8, shift=4)
     out = cv2.resize(fine, (w, h), interpolation=cv2.INTER_AREA) if ss > 1 else fine
     return out.astype(np.float32) / 255.0
@@ -225,6 +232,9 @@ def raycast(pose: BoxPose, roi: tuple[int, int, int, int] | None = None) -> tupl
     points[y0:y1, x0:x1] = pts
     mask[y0:y1, x0:x1] = label
     return points, mask
+
+
+_FACE_LOCAL = _face_local()
 
 
 # ---------------------------------------------------------------------------------------------
