@@ -46,7 +46,8 @@ class Settings(BaseSettings):
     # Jobs: empty broker = kombu's "filesystem" transport under var_dir/broker
     broker_url: str = ""
     result_backend: str = ""
-    broker_visibility_timeout_s: int = 3600
+    broker_visibility_timeout_s: int = 3600  # an unacknowledged job is redelivered after this
+    broker_restore_interval_s: int = 10  # how often workers look for such jobs
     queue_prefix: str = ""  # tests use a prefix so they never share queues with a dev stack
     start_worker: bool = True  # `bbt serve` also starts one worker process
 
@@ -106,7 +107,11 @@ class Settings(BaseSettings):
                 "control_folder": str(self.broker_dir / "control"),
                 "store_processed": False,
             }
-        return {"visibility_timeout": self.broker_visibility_timeout_s}
+        return {
+            "visibility_timeout": self.broker_visibility_timeout_s,
+            "unacked_restore_interval": self.broker_restore_interval_s,
+            "unacked_restore_throttle": 1,
+        }
 
     @property
     def heartbeat_dir(self) -> Path:

@@ -65,6 +65,7 @@ def web_env(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, str]
         "BBT_VAR_DIR": str(var),
         "BBT_POSE_WORKERS": "1",
         "BBT_BROKER_VISIBILITY_TIMEOUT_S": "6",
+        "BBT_BROKER_RESTORE_INTERVAL_S": "2",
         "BBT_MAX_UPLOAD_MB": "20",
         "BBT_PASSWORD_TIME_COST": "1",
         "BBT_PASSWORD_MEMORY_KIB": "1024",
@@ -89,14 +90,20 @@ def web_env(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, str]
 @pytest.fixture()
 def db(web_env: dict[str, str]) -> Iterator[Any]:
     """A session on freshly emptied tables."""
+    import shutil
+
     from sqlalchemy import text
 
+    from app.config import get_settings
     from app.db import get_engine, get_sessionmaker
     from app.models import Base
 
     names = ", ".join(t.name for t in Base.metadata.sorted_tables)
     with get_engine().begin() as conn:
         conn.execute(text(f"TRUNCATE {names} RESTART IDENTITY CASCADE"))
+    settings = get_settings()
+    shutil.rmtree(settings.media_root, ignore_errors=True)
+    settings.ensure_dirs()
     session = get_sessionmaker()()
     yield session
     session.close()
@@ -131,8 +138,9 @@ class Auth:
     def make_user(self, role: str, email: str | None = None) -> Any:
         from app.services.users import create_user
 
-        user = create_user(self.db, email=email or f"{role}@clinic.test", password=PASSWORD,
-                           role=role)  # fmt: skip
+        user = create_user(
+            self.db, email=email or f"{role}@clinic.test", password=PASSWORD, role=role
+        )
         self.db.commit()
         return user
 
@@ -140,8 +148,9 @@ class Auth:
         """Log in as a new user of ``role``; returns the session's CSRF token."""
         user = self.make_user(role)
         token = csrf(self.client)
-        r = self.client.post("/login", data={"email": user.email, "password": PASSWORD,
-                             "csrf_token": token})  # fmt: skip
+        r = self.client.post(
+            "/login", data={"email": user.email, "password": PASSWORD, "csrf_token": token}
+        )
         assert r.status_code == 303, r.text
         return csrf(self.client, "/patients")
 
@@ -167,16 +176,18 @@ def factory(db: Any) -> Callable[..., Any]:
             row: Any = Patient(code=kw.pop("code", f"P{n:04d}"), **kw)
         elif kind == "visit":
             patient = kw.pop("patient", None) or make("patient")
-            row = Visit(patient_id=patient.id, date=kw.pop("date", dt.date(2026, 1, n % 28 + 1)),
-                        **kw)  # fmt: skip
+            row = Visit(
+                patient_id=patient.id, date=kw.pop("date", dt.date(2026, 1, n % 28 + 1)), **kw
+            )
         elif kind == "healthy":
             row = HealthySubject(code=kw.pop("code", f"H{n:03d}"), **kw)
         elif kind == "recording":
             visit = kw.pop("visit", None)
             if visit is None and "healthy_subject_id" not in kw:
                 visit = make("visit")
-            row = Recording(visit_id=visit.id if visit else None, hand=kw.pop("hand", "right"),
-                            **kw)  # fmt: skip
+            row = Recording(
+                visit_id=visit.id if visit else None, hand=kw.pop("hand", "right"), **kw
+            )
         else:
             raise ValueError(kind)
         db.add(row)
@@ -186,7 +197,7 @@ def factory(db: Any) -> Callable[..., Any]:
     return make
 
 
-# ---- media -------------------------------------------------------------------------------------
+# ---- media -------------------------------------------------------------------------------
 
 
 @pytest.fixture(scope="session")
@@ -210,7 +221,7 @@ def person_clip(media_dir: Path) -> Path:
     return media_dir / "upper_body_thumbs_up_720p.mp4"
 
 
-# ---- a real Celery worker ------------------------------------------------------------------------
+# ---- a real Celery worker ----------------------------------------------------------------
 
 
 class WorkerProc:
@@ -223,8 +234,14 @@ class WorkerProc:
         cmd = [*worker_command(1), "-n", f"{name}@%h", "--loglevel", "INFO"]
         self.log = Path(env["BBT_VAR_DIR"]) / f"{name}-{time.monotonic_ns()}.log"
         self._fh = self.log.open("wb")
-        self.proc = subprocess.Popen(cmd, env=full, cwd=ROOT, stdout=self._fh,
-                                     stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
+        self.proc = subprocess.Popen(
+            cmd,
+            env=full,
+            cwd=ROOT,
+            stdout=self._fh,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
         self.name = name
 
     def wait_ready(self, timeout: float = 60) -> None:
@@ -292,3 +309,51 @@ def purge_queues(env: dict[str, str]) -> None:
 
 
 __all__ = ["PASSWORD", "Auth", "WorkerProc", "csrf", "purge_queues", "sys", "wait_status"]
+
+
+# ---- a synthetic healthy reference, built once per session ----------------------------
+
+
+@pytest.fixture(scope="session")
+def synthetic_reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A saved reference built from 4 synthetic healthy subjects (+ healthy_angles.npz)."""
+    import csv
+
+    from worker.jobs import save_healthy_angles
+    from worker.pipeline import artifacts, reference, synth
+
+    out = tmp_path_factory.mktemp("reference")
+    manifest = synth.write_synthetic_set(
+        out / "healthy", 4, "healthy", 0.0, 5, duration_s=20.0, plot=False
+    )
+    with manifest.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    pairs = [
+        (
+            reference.ReferenceMember(r["subject_id"], r["folder"], synthetic=True),
+            artifacts.read_angles(manifest.parent / r["folder"]),
+        )
+        for r in rows
+    ]
+    ref = reference.build_reference(pairs, reference.ReferenceParams(), None, "R-SYN-TEST")
+    reference.save_reference(ref, out / "reference")
+    save_healthy_angles(out / "healthy_angles.npz", [t for _, t in pairs])
+    return out / "reference"
+
+
+@pytest.fixture()
+def active_reference(db: Any, synthetic_reference: Path) -> Any:
+    """An active ReferenceSet row pointing at the session's synthetic reference."""
+    from app.models import ReferenceSet
+
+    ref = ReferenceSet(
+        version="R-SYN-TEST",
+        status="active",
+        synthetic=True,
+        artifact_path=str(synthetic_reference),
+        baseline_b=16.0,
+        explained_variance={"ratio": [0.5, 0.2, 0.1]},
+    )
+    db.add(ref)
+    db.commit()
+    return ref

@@ -77,17 +77,29 @@ def world(factory: Any, db: Any) -> dict[str, int]:
     other = User(email="other@clinic.test", password_hash=hash_password("whatever1"))
     db.add_all([ref, other])
     db.commit()
-    return {"patient_id": patient.id, "visit_id": visit.id, "recording_id": rec.id,
-            "subject_id": subject.id, "reference_id": ref.id, "user_id": other.id,
-            "name": "angles.csv"}  # fmt: skip
+    return {
+        "patient_id": patient.id,
+        "visit_id": visit.id,
+        "recording_id": rec.id,
+        "subject_id": subject.id,
+        "reference_id": ref.id,
+        "user_id": other.id,
+        "name": "angles.csv",
+    }
 
 
 @pytest.mark.parametrize("role", ROLES)
 @pytest.mark.parametrize(("method", "path", "who"), MATRIX, ids=[f"{m} {p}" for m, p, _ in MATRIX])
 def test_access(
-    role: str, method: str, path: str, who: str, auth: Any, client: Any, world: dict[str, int],
+    role: str,
+    method: str,
+    path: str,
+    who: str,
+    auth: Any,
+    client: Any,
+    world: dict[str, int],
     monkeypatch: pytest.MonkeyPatch,
-) -> None:  # fmt: skip
+) -> None:
     from app.services import jobs
 
     monkeypatch.setattr(jobs, "enqueue_analysis", lambda *a, **k: "t")
@@ -99,9 +111,11 @@ def test_access(
         r = client.get(url)
     else:
         r = client.post(url, data={"csrf_token": token}, headers={"X-CSRF-Token": token})
-    allowed = who == PUBLIC or (who == LOGIN and role != "anonymous") or (
-        who == ADMIN and role == "admin"
-    )  # fmt: skip
+    allowed = (
+        who == PUBLIC
+        or (who == LOGIN and role != "anonymous")
+        or (who == ADMIN and role == "admin")
+    )
     if allowed:
         assert r.status_code not in (401, 403), (r.status_code, r.text[:200])
         if not (method == "GET" and r.status_code == 303):

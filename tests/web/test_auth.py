@@ -21,8 +21,9 @@ def test_login_logout(auth: Any, client: Any) -> None:
 
 def test_wrong_password(auth: Any, client: Any) -> None:
     user = auth.make_user("therapist")
-    r = client.post("/login", data={"email": user.email, "password": "nope-nope",
-                    "csrf_token": csrf(client)})  # fmt: skip
+    r = client.post(
+        "/login", data={"email": user.email, "password": "nope-nope", "csrf_token": csrf(client)}
+    )
     assert r.status_code == 401
     assert "Wrong e-mail or password" in r.text
 
@@ -56,15 +57,17 @@ def test_disabled_user_is_logged_out(auth: Any, client: Any, db: Any) -> None:
     user.is_active = False
     db.commit()
     assert client.get("/patients").status_code == 303
-    r = client.post("/login", data={"email": user.email, "password": PASSWORD,
-                    "csrf_token": csrf(client)})  # fmt: skip
+    r = client.post(
+        "/login", data={"email": user.email, "password": PASSWORD, "csrf_token": csrf(client)}
+    )
     assert r.status_code == 401
 
 
 def test_admin_creates_and_disables_users(auth: Any, client: Any, db: Any) -> None:
     token = auth.login("admin")
-    r = client.post("/admin/users", data={"email": "New@Clinic.test", "role": "therapist",
-                    "csrf_token": token})  # fmt: skip
+    r = client.post(
+        "/admin/users", data={"email": "New@Clinic.test", "role": "therapist", "csrf_token": token}
+    )
     assert r.status_code == 200
     assert "One-time password" in r.text
     new = db.scalar(select(User).where(User.email == "new@clinic.test"))
@@ -100,8 +103,9 @@ def test_create_user_command(web_env: dict[str, str], db: Any, capsys: Any) -> N
 
 def test_no_patient_data_in_audit_or_logs(auth: Any, client: Any, db: Any, caplog: Any) -> None:
     token = auth.login("therapist")
-    client.post("/patients", data={"code": "SECRET-CODE-42", "diagnosis": "stroke",
-                "csrf_token": token})  # fmt: skip
+    client.post(
+        "/patients", data={"code": "SECRET-CODE-42", "diagnosis": "stroke", "csrf_token": token}
+    )
     details = " ".join(str(e.detail) for e in db.scalars(select(AuditEvent)))
     assert "SECRET-CODE-42" not in details
     assert "SECRET-CODE-42" not in caplog.text

@@ -1,0 +1,32 @@
+"""``bbt demo``: load a labelled SYNTHETIC clinic so a newcomer sees a full dashboard."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="load a synthetic clinic (reference + 2 patients × 3 visits)")
+    p.add_argument("--healthy", type=int, default=8, help="synthetic healthy subjects")
+    p.add_argument("--seconds", type=float, default=40.0, help="seconds per synthetic recording")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.commands.serve import bootstrap
+    from app.db import session_scope
+    from app.services.demo import load_demo
+
+    bootstrap()
+    with session_scope() as session:
+        result = load_demo(
+            session,
+            healthy_subjects=args.healthy,
+            duration_s=args.seconds,
+            say=lambda m: print(m, flush=True),
+        )
+    print(
+        f"SYNTHETIC demo clinic loaded: reference {result.reference_version}, patients "
+        f"{', '.join(result.patients)} ({result.recordings} recordings). Run `bbt serve`."
+    )
+    return 0

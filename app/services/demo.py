@@ -1,0 +1,214 @@
+"""A labelled synthetic clinic: a synthetic healthy reference and synthetic patients.
+
+Everything made here has ``synthetic=True`` and every page that shows it says SYNTHETIC.
+The angle data come from ``worker.pipeline.synth`` (generated analysis folders, no video).
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as dt
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.config import get_settings
+from app.models import HealthySubject, Patient, Recording, ReferenceSet, RefStatus, Status, Visit
+from app.services import references
+
+log = logging.getLogger(__name__)
+Say = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    reference_version: str
+    patients: list[str]
+    recordings: int
+
+
+def _manifest_rows(manifest: Path) -> list[dict[str, str]]:
+    with manifest.open(newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _rel(path: Path) -> str:
+    root = get_settings().media_root
+    p = path.resolve()
+    return str(p.relative_to(root)) if p.is_relative_to(root) else str(p)
+
+
+def add_synthetic_healthy(
+    session: Session, *, out_dir: Path, subjects: int, seed: int, duration_s: float
+) -> list[int]:
+    """Synthetic healthy subjects, one analysed recording each; returns the recording ids."""
+    from worker import jobs
+    from worker.pipeline import synth
+
+    manifest = synth.write_synthetic_set(
+        out_dir, subjects, "healthy", 0.0, seed, duration_s=duration_s, plot=False
+    )
+    ids: list[int] = []
+    for row in _manifest_rows(manifest):
+        code = f"SYN-{row['subject_id']}"
+        subj = session.scalar(select(HealthySubject).where(HealthySubject.code == code))
+        if subj is None:
+            subj = HealthySubject(code=code, synthetic=True, notes="synthetic (bbt demo)")
+            session.add(subj)
+            session.flush()
+        folder = manifest.parent / row["folder"]
+        rec = Recording(
+            healthy_subject_id=subj.id,
+            hand="right",
+            side="dominant",
+            status=Status.done.value,
+            progress=1.0,
+            synthetic=True,
+            artifact_dir=_rel(folder),
+        )
+        session.add(rec)
+        session.flush()
+        ids.append(rec.id)
+    session.commit()
+    for rid in ids:
+        got = session.get(Recording, rid)
+        assert got is not None and got.artifact_dir is not None
+        jobs.store_analysis(rid, jobs.media_path(got.artifact_dir))
+    return ids
+
+
+def build_and_activate(session: Session, *, recording_ids: list[int]) -> ReferenceSet:
+    """Build a reference from these healthy recordings in this process, then activate it."""
+    from worker import jobs
+
+    ref = references.create_reference_set(
+        session, recording_ids=recording_ids, user=None, synthetic=True
+    )
+    session.commit()
+    status = jobs.run_reference_build(ref.id)
+    session.expire_all()
+    ref = session.get(ReferenceSet, ref.id)  # type: ignore[assignment]
+    if status != "ready" or ref is None:
+        raise RuntimeError(f"reference build failed: {ref.error_reason if ref else status}")
+    references.activate(session, reference=ref)
+    session.commit()
+    return ref
+
+
+def add_synthetic_patient(
+    session: Session,
+    *,
+    code: str,
+    condition: str,
+    severities: list[float],
+    out_dir: Path,
+    seed: int,
+    duration_s: float,
+    affected_side: str = "right",
+    start: dt.date | None = None,
+) -> Patient:
+    """A synthetic patient with one visit per severity, both hands recorded at each visit.
+
+    The more-impaired (affected) hand gets the severity, the other hand a fifth of it.
+    """
+    from worker import jobs
+    from worker.pipeline import synth
+
+    patient = Patient(
+        code=code,
+        synthetic=True,
+        birth_year=1958,
+        sex="other",
+        dominant_hand="right",
+        affected_side=affected_side,
+        diagnosis=f"synthetic: {condition.replace('_', ' ')}",
+    )
+    session.add(patient)
+    session.flush()
+    start = start or dt.date.today() - dt.timedelta(days=60)
+    other = "left" if affected_side == "right" else "right"
+    rec_ids: list[int] = []
+    for k, severity in enumerate(severities):
+        visit = Visit(
+            patient_id=patient.id,
+            date=start + dt.timedelta(days=28 * k),
+            fma_ue=round(66 * (1 - severity * 0.7)),
+            notes="synthetic visit",
+        )
+        session.add(visit)
+        session.flush()
+        for side, hand, sev in (("MI", affected_side, severity), ("LI", other, severity / 5)):
+            folder_root = out_dir / code / f"visit{k + 1}-{side}"
+            manifest = synth.write_synthetic_set(
+                folder_root, 1, condition, sev, seed + 7 * k, duration_s=duration_s, plot=False
+            )
+            row = _manifest_rows(manifest)[0]
+            rec = Recording(
+                visit_id=visit.id,
+                hand=hand,
+                side=side,
+                synthetic=True,
+                block_count=round(58 * (1 - 0.8 * sev)),
+                status=Status.done.value,
+                progress=1.0,
+                artifact_dir=_rel(manifest.parent / row["folder"]),
+            )
+            session.add(rec)
+            session.flush()
+            rec_ids.append(rec.id)
+    session.commit()
+    active = session.scalar(
+        select(ReferenceSet).where(ReferenceSet.status == RefStatus.active.value)
+    )
+    for rid in rec_ids:
+        got = session.get(Recording, rid)
+        assert got is not None and got.artifact_dir is not None
+        jobs.store_analysis(rid, jobs.media_path(got.artifact_dir))
+        if active is not None:
+            jobs.run_scoring(rid, active.id)
+    session.expire_all()
+    return patient
+
+
+def load_demo(
+    session: Session,
+    *,
+    healthy_subjects: int = 8,
+    duration_s: float = 40.0,
+    say: Say | None = None,
+) -> DemoResult:
+    """The whole synthetic clinic: healthy reference (built, active) + two patients × 3 visits."""
+    say = say or (lambda _m: None)
+    out = get_settings().media_root / "demo"
+    if session.scalar(select(Patient.id).where(Patient.code == "SYN-P01")) is not None:
+        raise ValueError("the demo clinic is already loaded (patient SYN-P01 exists)")
+    say(f"writing {healthy_subjects} synthetic healthy recordings")
+    ids = add_synthetic_healthy(
+        session, out_dir=out / "healthy", subjects=healthy_subjects, seed=11, duration_s=duration_s
+    )
+    say("building the synthetic healthy reference (PCA, baseline, UMAP)")
+    ref = build_and_activate(session, recording_ids=ids)
+    say(f"reference {ref.version} active (B = {ref.baseline_b:.2f})")
+    patients = [
+        ("SYN-P01", "trunk_compensation", [0.8, 0.55, 0.3], "right"),
+        ("SYN-P02", "flexed_fingers", [0.7, 0.6, 0.45], "left"),
+    ]
+    n = 0
+    for i, (code, condition, severities, side) in enumerate(patients):
+        say(f"patient {code}: {condition}, 3 visits × both hands")
+        add_synthetic_patient(
+            session,
+            code=code,
+            condition=condition,
+            severities=severities,
+            out_dir=out / "patients",
+            seed=100 + 31 * i,
+            duration_s=duration_s,
+            affected_side=side,
+        )
+        n += 2 * len(severities)
+    return DemoResult(ref.version, [c for c, *_ in patients], n)
