@@ -61,3 +61,22 @@ def test_invisible_tested_wrist_gives_no_hand() -> None:
     vis[BODY_INDEX["right_wrist"]] = 0.0
     hands = np.array([body[BODY_INDEX["right_wrist"]]])
     assert pick_tested_hand(hands, body, vis, "right", 200.0) is None
+
+
+def test_hand_crop_is_around_the_tested_wrist_and_clipped() -> None:
+    from worker.pipeline.pose.selection import hand_crop_box
+
+    body = body_at(960)
+    box = hand_crop_box(body, VIS, "right", 200.0, (1920, 1080))
+    assert box is not None
+    x0, y0, x1, y1 = box
+    wrist = body[BODY_INDEX["right_wrist"]]
+    assert x0 < wrist[0] < x1 and y0 < wrist[1] < y1
+    assert x1 - x0 == y1 - y0 == 280  # 1.4 shoulder widths
+    # Near the border the square is cut to the image.
+    edge = body_at(960, cy=700)
+    x0, y0, x1, y1 = hand_crop_box(edge, VIS, "left", 200.0, (1920, 1080)) or (0, 0, 0, 0)
+    assert y1 == 1080 and x1 > x0
+    vis = VIS.copy()
+    vis[BODY_INDEX["left_wrist"]] = 0.0
+    assert hand_crop_box(body, vis, "left", 200.0, (1920, 1080)) is None

@@ -172,3 +172,14 @@ def test_unsupported_resolution(tmp_path: Path) -> None:
 def test_missing_file(tmp_path: Path) -> None:
     with pytest.raises(NotAVideoError, match="does not exist"):
         video.probe(tmp_path / "nope.mp4")
+
+
+def test_max_side_shrinks_frames_by_the_reported_scale(clip: Path, tmp_path: Path) -> None:
+    rotated = with_rotation(clip, tmp_path / "r.mp4", 90)
+    info = video.probe(rotated)
+    frame = next(video.iter_frames(rotated, info, max_side=160))
+    assert frame.rgb.shape == (160, 120, 3) and frame.scale == pytest.approx(0.5)
+    ys, xs = np.nonzero((frame.rgb[..., 0] > 200) & (frame.rgb[..., 1] < 60))
+    assert ys.mean() > 80 and xs.mean() < 60  # still upright: block bottom-left
+    same = next(video.iter_frames(clip, video.probe(clip), max_side=4000))
+    assert same.scale == 1.0 and same.rgb.shape == (240, 320, 3)

@@ -13,7 +13,7 @@ import logging
 import queue
 import threading
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -43,6 +43,9 @@ class AnalysisParams:
         backend_options: keyword options for that backend's factory.
         workers: 1 = decode and infer in the calling thread only (for debugging); otherwise
             decoding runs ahead in its own thread.
+        model_max_side: frames are shrunk to this long side (px) before the models, which
+            resize to 256 px (Pose) and 224 px crops (Hands) internally anyway; keypoints are
+            reported in the recording's own pixels. ``None`` = full size.
     """
 
     video: video.VideoParams = field(default_factory=video.VideoParams)
@@ -50,6 +53,7 @@ class AnalysisParams:
     backend: str = "mediapipe"
     backend_options: tuple[tuple[str, Any], ...] = ()
     workers: int = 0
+    model_max_side: int | None = 1280
 
 
 @dataclass(frozen=True)
@@ -167,9 +171,13 @@ def estimate_poses(
     est.reset()
     out: list[tuple[float, PoseFrame]] = []
     previews: list[tuple[int, np.ndarray]] = []
-    frames = video.iter_frames(path, info, params.video)
+    frames = video.iter_frames(path, info, params.video, max_side=params.model_max_side)
     for frame in prefetch(frames) if params.workers != 1 else frames:
-        out.append((frame.time_s, est.estimate(frame.rgb, hand)))
+        pf = est.estimate(frame.rgb, hand)
+        if frame.scale != 1.0:  # image keypoints back into the recording's pixels
+            pf = replace(pf, body_image=pf.body_image / frame.scale,
+                         hand_image=pf.hand_image / frame.scale)  # fmt: skip
+        out.append((frame.time_s, pf))
         if frame.index % preview_every == preview_every // 2:
             previews.append((frame.index, _preview_copy(frame.rgb)))
         if progress and frame.index % 11 == 0:

@@ -78,12 +78,14 @@ class Frame:
         time_s: k / fps, seconds from the first frame.
         source_time_s: timestamp of the source frame that was picked, seconds from the first.
         rgb: (H, W, 3) uint8, already rotated upright.
+        scale: rgb size / recording size (1.0 unless ``max_side`` shrank it).
     """
 
     index: int
     time_s: float
     source_time_s: float
     rgb: np.ndarray
+    scale: float = 1.0
 
 
 def _open(path: Path) -> av.container.InputContainer:
@@ -205,6 +207,7 @@ def iter_frames(
     start_index: int = 0,
     stop_index: int | None = None,
     t0: float | None = None,
+    max_side: int | None = None,
 ) -> Iterator[Frame]:
     """Stream resampled RGB frames ``start_index <= k < stop_index``.
 
@@ -217,6 +220,8 @@ def iter_frames(
         params: resampling rate and duration limit.
         start_index, stop_index: output frame range; ``None`` = to the end.
         t0: timestamp (s) of the stream's first frame; found by decoding when ``None``.
+        max_side: shrink frames whose long side exceeds this (done by FFmpeg's scaler while
+            converting to RGB, cheaper than converting at full size and resizing).
 
     Yields:
         Frame with ``rgb`` (H, W, 3) uint8, upright.
@@ -228,6 +233,11 @@ def iter_frames(
     """
     params = params or VideoParams()
     step = 1.0 / params.fps
+    scale = min(1.0, max_side / max(info.width, info.height)) if max_side else 1.0
+
+    def emit(k: int, t: float, frame: av.VideoFrame) -> Frame:
+        return Frame(k, k * step, t, _to_rgb(frame, info.rotation_deg, scale), scale)
+
     container = _open(Path(path))
     try:
         stream = container.streams.video[0]
@@ -266,7 +276,7 @@ def iter_frames(
                     else (t, frame)
                 )
                 if pick_t >= -0.5 * step:
-                    yield Frame(k, k * step, pick_t, _to_rgb(pick, info.rotation_deg))
+                    yield emit(k, pick_t, pick)
                     produced += 1
                 k += 1
             prev = (t, frame)
@@ -274,7 +284,7 @@ def iter_frames(
         if prev is not None and (stop_index is None or k < stop_index):
             src_step = 1.0 / info.fps if info.fps > 0 else step
             if k * step <= prev[0] + 0.5 * src_step:
-                yield Frame(k, k * step, prev[0], _to_rgb(prev[1], info.rotation_deg))
+                yield emit(k, prev[0], prev[1])
                 produced += 1
         if produced == 0 and start_index == 0:
             raise NoFramesError("The video contains no frames that could be decoded.")
@@ -307,6 +317,11 @@ def stream_t0(path: str | Path) -> float:
         container.close()
 
 
-def _to_rgb(frame: av.VideoFrame, rotation_deg: int) -> np.ndarray:
+def _to_rgb(frame: av.VideoFrame, rotation_deg: int, scale: float = 1.0) -> np.ndarray:
+    if scale < 1.0:
+        w, h = round(frame.width * scale), round(frame.height * scale)
+        rgb = frame.to_ndarray(width=w, height=h, format="rgb24", interpolation="AREA")
+    else:
+        rgb = frame.to_ndarray(format="rgb24")
     # Rows can be padded (odd widths); models want one contiguous block.
-    return np.ascontiguousarray(_rotate(frame.to_ndarray(format="rgb24"), rotation_deg))
+    return np.ascontiguousarray(_rotate(rgb, rotation_deg))

@@ -9,12 +9,18 @@ from __future__ import annotations
 
 import logging
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 import numpy as np
 
 from worker.pipeline.errors import BackendUnavailableError
 from worker.pipeline.pose.base import J_BODY, J_HAND, Hand, PoseFrame, register
-from worker.pipeline.pose.selection import PatientTrack, SelectionParams, pick_tested_hand
+from worker.pipeline.pose.selection import (
+    PatientTrack,
+    SelectionParams,
+    hand_crop_box,
+    pick_tested_hand,
+)
 
 log = logging.getLogger(__name__)
 
@@ -26,9 +32,11 @@ class MediaPipePoseEstimator:
     """MediaPipe Pose + Hands with the patient/hand rules of ``selection``.
 
     Args:
-        max_num_hands: hands Hands may track at once. With 2, palm detection is skipped while
-            both of the patient's hands are tracked (faster); raise it if a therapist's hands
-            are often in view.
+        crop_hand: look for the tested hand only in a square around the tested wrist of the
+            previous frame's pose (``selection.hand_crop_box``), tracking one hand. Palm
+            detection, the costly part, then runs only when that hand is lost, and another
+            person's hand cannot be picked up. When off, the whole frame is searched.
+        max_num_hands: hands tracked at once on the whole frame (when not cropping).
         min_detection_confidence, min_tracking_confidence: MediaPipe's thresholds.
         selection: patient and hand-assignment thresholds.
         concurrent: run Hands in a second thread while Pose runs (MediaPipe releases the GIL,
@@ -39,6 +47,7 @@ class MediaPipePoseEstimator:
 
     def __init__(
         self,
+        crop_hand: bool = True,
         max_num_hands: int = 2,
         min_detection_confidence: float = 0.5,
         min_tracking_confidence: float = 0.5,
@@ -57,7 +66,9 @@ class MediaPipePoseEstimator:
             min_detection_confidence=min_detection_confidence,
             min_tracking_confidence=min_tracking_confidence,
         )
-        self._max_num_hands = max_num_hands
+        self._crop_hand = crop_hand
+        self._max_num_hands = 1 if crop_hand else max_num_hands
+        self._crop: tuple[int, int, int, int] | None = None
         self._selection = selection or SelectionParams()
         self._pose = None
         self._hands = None
@@ -78,6 +89,7 @@ class MediaPipePoseEstimator:
             **self._options,
         )
         self._track = None
+        self._crop = None
 
     def close(self) -> None:
         for model in (self._pose, self._hands):
@@ -98,11 +110,15 @@ class MediaPipePoseEstimator:
         if self._track is None:
             self._track = PatientTrack(w, self._selection)
         rgb.flags.writeable = False  # lets MediaPipe skip a copy
-        # Hands does not depend on Pose: start it first, match hands to wrists afterwards.
-        # Both always see every frame, so their trackers behave as if run in sequence.
-        hands_job = self._pool.submit(self._hands.process, rgb) if self._pool else None
+        # Hands needs only the previous frame's pose (for its crop), so it runs concurrently
+        # with this frame's Pose; both still see every frame in order.
+        crop = self._crop
+        x0, y0, x1, y1 = crop or (0, 0, w, h)
+        hand_rgb = np.ascontiguousarray(rgb[y0:y1, x0:x1]) if crop else rgb
+        hands_job = self._pool.submit(self._hands.process, hand_rgb) if self._pool else None
         pose = self._pose.process(rgb)
-        hands = hands_job.result() if hands_job else self._hands.process(rgb)
+        hands = hands_job.result() if hands_job else self._hands.process(hand_rgb)
+        self._crop = None
         if pose.pose_landmarks is None or pose.pose_world_landmarks is None:
             return PoseFrame.empty("no person detected")
         lm = pose.pose_landmarks.landmark
@@ -112,13 +128,21 @@ class MediaPipePoseEstimator:
         vis = np.array([lm[i].visibility for i in _MP_BODY])
         if not self._track.accept(body_image, vis):
             return PoseFrame.empty("another person in view (not the patient)")
+        if self._crop_hand:
+            width_px = self._track.width_px or 1.0
+            self._crop = hand_crop_box(body_image, vis, hand, width_px, (w, h), self._selection)
 
         hand_world = np.full((J_HAND, 3), np.nan)
         hand_image = np.full((J_HAND, 2), np.nan)
         score, note = 0.0, ""
         detected = hands.multi_hand_landmarks or []
+        cw, ch = x1 - x0, y1 - y0
+
+        def px(p: Any) -> tuple[float, float]:  # crop-normalised -> frame pixels
+            return (x0 + p.x * cw, y0 + p.y * ch)
+
         if detected:
-            wrists = np.array([(d.landmark[0].x * w, d.landmark[0].y * h) for d in detected])
+            wrists = np.array([px(d.landmark[0]) for d in detected])
             idx = pick_tested_hand(
                 wrists, body_image, vis, hand, self._track.width_px or 1.0, self._selection
             )
@@ -126,7 +150,7 @@ class MediaPipePoseEstimator:
                 note = f"{hand} hand not found near the {hand} wrist"
             else:
                 d = detected[idx]
-                hand_image = np.array([(p.x * w, p.y * h) for p in d.landmark])
+                hand_image = np.array([px(p) for p in d.landmark])
                 hw = hands.multi_hand_world_landmarks[idx].landmark
                 local = np.array([(p.x, p.y, p.z) for p in hw])
                 # One frame of reference: the hand's wrist onto the body's wrist.

@@ -27,13 +27,18 @@ from worker.pipeline.pose.base import BODY_INDEX, Hand
 
 @dataclass(frozen=True)
 class SelectionParams:
-    """Thresholds for the patient and hand rules (distances in shoulder widths)."""
+    """Thresholds for the patient and hand rules (distances in shoulder widths).
+
+    ``hand_crop`` is the side of the square searched for the tested hand, centred just past
+    the tested wrist.
+    """
 
     min_visibility: float = 0.5
     central_fraction: float = 0.6
     max_jump: float = 1.0
     smoothing: float = 0.2
     max_hand_gap: float = 0.6
+    hand_crop: float = 1.4
 
 
 class PatientTrack:
@@ -126,3 +131,42 @@ def pick_tested_hand(
     if not ok.any():
         return None
     return int(np.argmin(np.where(ok, d_tested, np.inf)))
+
+
+def hand_crop_box(
+    body_image: np.ndarray,
+    visibility: np.ndarray,
+    hand: Hand,
+    shoulder_width_px: float,
+    image_size: tuple[int, int],
+    params: SelectionParams | None = None,
+) -> tuple[int, int, int, int] | None:
+    """The image square in which to look for the tested hand, from a (previous) pose.
+
+    Looking only there means the hand model tracks one hand, the patient's tested one, and
+    never a therapist's or the other hand.
+
+    Args:
+        body_image: (8, 2) px; visibility: (8,); hand: tested side.
+        shoulder_width_px: sets the square's size (``params.hand_crop`` shoulder widths).
+        image_size: (width, height) px.
+
+    Returns:
+        (x0, y0, x1, y1) px, clipped to the image, or None when the wrist is not seen.
+    """
+    params = params or SelectionParams()
+    wrist = body_image[BODY_INDEX[f"{hand}_wrist"]]
+    elbow = body_image[BODY_INDEX[f"{hand}_elbow"]]
+    if visibility[BODY_INDEX[f"{hand}_wrist"]] < params.min_visibility * 0.6:
+        return None
+    if not np.isfinite(wrist).all():
+        return None
+    # The hand extends beyond the wrist, along the forearm.
+    centre = wrist + 0.35 * (wrist - elbow) if np.isfinite(elbow).all() else wrist
+    half = max(0.5 * params.hand_crop * shoulder_width_px, 48.0)
+    w, h = image_size
+    x0, y0 = int(max(0, centre[0] - half)), int(max(0, centre[1] - half))
+    x1, y1 = int(min(w, centre[0] + half)), int(min(h, centre[1] + half))
+    if x1 - x0 < 32 or y1 - y0 < 32:
+        return None
+    return x0, y0, x1, y1
