@@ -110,3 +110,32 @@ def test_body_out_of_view_gives_a_clear_message(media_dir: Path) -> None:
     with pytest.raises(PoseError) as exc:
         analysis.analyze(media_dir / "hands_at_table_overshoulder_1080p.mp4", "right")
     assert "never tracked" in exc.value.reason or "No person" in exc.value.reason
+
+
+def test_second_person_does_not_steal_the_patient(messi_rgb: np.ndarray, tmp_path: Path) -> None:
+    """A real person centred (the patient); from frame 30 a second person's arm and hand reach
+    in from the right edge, as a therapist's would. Body and hand must stay the patient's."""
+    import cv2
+
+    from tests.clips import make_clip
+
+    h, w = 720, 1280
+    patient = cv2.resize(messi_rgb, (767, 478))
+    other = cv2.resize(messi_rgb, (877, 547))[:, ::-1]
+    frames = []
+    for i in range(90):
+        canvas = np.full((h, w, 3), 90, np.uint8)
+        x0 = (w - patient.shape[1]) // 2
+        canvas[h - patient.shape[0] :, x0 : x0 + patient.shape[1]] = patient
+        if i >= 30:
+            canvas[h - other.shape[0] :, w - 380 :] = other[:, :380]
+        frames.append(canvas)
+    clip = make_clip(tmp_path / "two.mp4", fps=25, size=(w, h), frames=frames,
+                     times_s=[i / 25 for i in range(90)])  # fmt: skip
+    result = analysis.analyze(clip, "left")
+    pose, valid = result.pose, result.angles.valid
+    assert valid[22:].mean() > 0.8
+    mid_x = 0.5 * (pose.body_image[:, 0, 0] + pose.body_image[:, 1, 0])
+    assert np.all(np.abs(mid_x[np.isfinite(mid_x)] - w / 2) < 120)
+    gap = np.linalg.norm(pose.hand_image[valid, 0] - pose.body_image[valid, 4], axis=1)
+    assert gap.max() < 80  # the tested hand is at the patient's left wrist, every valid frame
