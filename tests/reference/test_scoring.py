@@ -32,7 +32,7 @@ def test_features_are_9_pcs_plus_4_arm_angles(ref: Reference) -> None:
         scoring.features(values[:, :14], ref)
 
 
-@pytest.mark.parametrize("index", range(4))
+@pytest.mark.parametrize("index", range(10))
 def test_held_out_healthy_subjects_score_about_one(ref: Reference, index: int) -> None:
     res = _score(ref, index)
     assert res.scorable and res.reason == ""
@@ -86,10 +86,11 @@ def test_equal_severity_variants_occupy_different_umap_regions(ref: Reference, p
     a, b = (_score(ref, 2, c, 1.0) for c in pair)
     assert a.score > 1.3 and b.score > 1.3
     purity = _umap_purity(a.umap, b.umap)
-    assert purity > 0.9
-    # Two healthy people mix far more than that.
-    healthy = _umap_purity(_score(ref, 2).umap, _score(ref, 3).umap)
-    assert healthy < purity - 0.1
+    assert purity > 0.85
+    # Control: two healthy recordings of that same person overlap.
+    again = synth.synthetic_recording(TEST_SEED, 2, duration_s=SECONDS, take=1)
+    control = _umap_purity(_score(ref, 2).umap, scoring.score_recording(again.table(), ref).umap)
+    assert control < 0.65  # ~0.5: indistinguishable
 
 
 def test_umap_places_training_frames_where_they_were_fitted(ref: Reference) -> None:

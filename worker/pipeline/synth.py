@@ -108,8 +108,9 @@ def make_subject(seed: int, index: int) -> Subject:
     """The ``index``-th synthetic subject of ``seed`` (deterministic)."""
     rng = np.random.default_rng([seed, index, 1])
     sd = np.array([3.0, 1.0, 5.0, 6.0, 7.0, 5.0, 0.06, 0.06])
-    offset = rng.normal(0.0, 1.0, len(CHANNELS)) * sd  # a posture offset per channel ...
-    shaped = offset + rng.normal(0.0, 0.35, (len(PHASES), len(CHANNELS))) * sd  # ... + shape
+    # A posture offset per channel, plus a per-phase shape; a healthy population, so ±2 SD.
+    offset = np.clip(rng.normal(0.0, 1.0, len(CHANNELS)), -2.0, 2.0) * sd
+    shaped = offset + rng.normal(0.0, 0.35, (len(PHASES), len(CHANNELS))) * sd
     style = rng.normal(0.0, 2.5, 14)
     return Subject(
         subject_id=f"synth-{seed}-{index:03d}",
