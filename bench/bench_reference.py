@@ -22,6 +22,28 @@ sys.path.insert(0, str(ROOT))
 os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / "var" / "numba-cache"))
 
 
+_COLD = """
+import time
+t0 = time.perf_counter()
+from worker.pipeline import reference, scoring, synth
+table = synth.synthetic_recording(2, 1, duration_s=60.0).table()
+t1 = time.perf_counter()
+scoring.score_recording(table, reference.load_reference(PATH))
+print(time.perf_counter() - t1 + (t1 - t0))
+"""
+
+
+def _cold_score(path: Path) -> float:
+    """Seconds for a new process to import, load ``path`` and score one recording."""
+    import subprocess
+
+    code = _COLD.replace("PATH", repr(str(path)))
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
+    )
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--recordings", type=int, default=100, help="healthy recordings (1 each)")
@@ -71,8 +93,10 @@ def main() -> int:
         t0 = time.perf_counter()
         ref = reference.load_reference(path)
         t_load = time.perf_counter() - t0
+        cold = _cold_score(path)
     rows.append((f"save ({size / 1e6:.1f} MB)", f"{t_save:.2f} s"))
     rows.append(("load + verify hash", f"{t_load:.2f} s"))
+    rows.append(("fresh process: import + load + first score (JIT)", f"{cold:.1f} s"))
 
     t0 = time.perf_counter()
     scoring.warm_up(ref)

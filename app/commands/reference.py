@@ -40,6 +40,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--umap-neighbors", type=int, default=None, help="UMAP n_neighbors (20)")
     b.add_argument("--umap-min-dist", type=float, default=None, help="UMAP min_dist (0.2)")
     b.add_argument("--seed", type=int, default=None, help="UMAP seed (0)")
+    b.add_argument("--umap-max-frames", type=int, default=None,
+                   help="fit UMAP on at most this many frames (40000; 0 = all)")  # fmt: skip
     b.set_defaults(func=run_build)
     s = rsub.add_parser("show", help="print a reference file's summary as JSON")
     s.add_argument("reference", type=Path)
