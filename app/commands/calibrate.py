@@ -1,7 +1,8 @@
-"""``bbt calibrate VIDEO_OR_IMAGE [--method auto|marker|corners] [--corners x1,y1,...,x4,y4]``.
+"""``bbt calibrate VIDEO_OR_IMAGE [--method auto|marker|corners|setup] [--corners x1,y1,...]``.
 
 Prints one JSON object: pitch_deg, roll_deg, confidence, method, best_frame and the overlay
-details (box outline, horizon) in image pixels.
+details (box outline, horizon) in image pixels. ``--save-setup FILE --name NAME`` also stores the
+result as a camera setup; ``--method setup --setup FILE`` reuses one for another recording.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ def _corners(text: str) -> list[float]:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="camera pitch and roll from the BBT box")
     p.add_argument("source", type=Path, help="a recording or a still image")
-    p.add_argument("--method", default="auto", choices=("auto", "marker", "corners"))
+    p.add_argument("--method", default="auto", choices=("auto", "marker", "corners", "setup"))
     p.add_argument("--corners", type=_corners, default=None,
                    help="top-rim corners x1,y1,...,x4,y4 in pixels (--method corners)")  # fmt: skip
     p.add_argument("--focal", type=float, default=None, help="focal length in pixels, if known")
@@ -36,6 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--marker-dict", default="DICT_ARUCO_MIP_36h12", help="cv2.aruco dictionary")
     p.add_argument("--marker-on", default="table", choices=("table", "front"),
                    help="where the marker lies")  # fmt: skip
+    p.add_argument("--setup", type=Path, default=None, help="camera setup file (--method setup)")
+    p.add_argument("--save-setup", type=Path, default=None, help="also save as a camera setup")
+    p.add_argument("--name", default=None, help="name of the saved setup (default: file stem)")
     p.set_defaults(func=run)
 
 
@@ -48,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
         "corners": {"corners": args.corners},
         "marker": {"marker_id": args.marker_id, "dictionary": args.marker_dict,
                    "placement": args.marker_on},
+        "setup": {"setup": args.setup},
         "auto": {},
     }[args.method]  # fmt: skip
     cal = calibrate_video(
@@ -61,5 +66,11 @@ def run(args: argparse.Namespace) -> int:
         "best_frame": cal.details.get("best_frame"),
         "details": cal.details,
     }
+    if args.save_setup is not None:
+        from worker.pipeline.calibration.setups import save_setup, setup_from_calibration
+
+        name = args.name or args.save_setup.stem
+        save_setup(setup_from_calibration(name, cal, str(args.source)), args.save_setup)
+        out["saved_setup"] = str(args.save_setup)
     print(json.dumps(out))
     return 0

@@ -80,3 +80,15 @@ def test_fit_on_the_true_mask_round_trips() -> None:
     assert fit.pose.pitch_deg == pytest.approx(scene.camera.pitch_deg, abs=2.0)
     # Roll is less well constrained by the silhouette than pitch (it trades off against the
     # box's yaw); it is checked in aggregate in test_roll_and_confidence.
+
+
+def test_box_cut_by_the_frame_lowers_confidence() -> None:
+    scene = render_scene(2, PARAMS)
+    whole = calibrate_frames([(0, scene.frames[0])])
+    xs = np.nonzero(scene.mask)[1]
+    right = int(xs.max()) - (int(xs.max()) - int(xs.min())) // 6
+    cut = np.ascontiguousarray(scene.frames[0][:, :right])  # the box's right end is out of view
+    cut_cal = calibrate_frames([(0, cut)])
+    assert whole.details["box_cut_by_frame"] is False
+    assert cut_cal.details["box_cut_by_frame"] is True
+    assert cut_cal.confidence <= 0.5 * whole.confidence + 1e-9

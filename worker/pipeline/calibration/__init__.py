@@ -16,6 +16,7 @@ Methods (a name -> function registry, ``available_methods()``):
   ``sam3d_objects`` (``backends``).
 - ``marker``: a printed ArUco marker on the table or the box front (``marker``).
 - ``corners``: four clicked top-rim corners (``corners``).
+- ``setup``: a saved camera setup reused for a later recording (``setups``).
 
 Every result is an ``analysis.Calibration`` whose ``details`` (JSON-serialisable) carry the best
 frame, the box outline and the horizon line in image pixels, for the overlay on the recording
@@ -41,6 +42,7 @@ log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg", ".bmp", ".webp", ".tif", ".tiff"})
 TIMELINE_FPS = 22.0  # frame indices refer to the pipeline's resampled timeline
+ONE_FRAME_METHODS = frozenset({"corners", "setup"})  # these look at a single frame
 
 
 @dataclass(frozen=True)
@@ -115,6 +117,7 @@ def _load_builtins() -> None:
     register_method("auto", auto_calibration)
     register_method("marker", marker_method)
     register_method("corners", corners_method)
+    register_method("setup", setup_method)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -195,6 +198,13 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
     pitch = estimate_pitch(pm.points, pm.front, roll)
     keep_frac = float(con.kept.mean())
     confidence = float(pm.confidence * min(1.0, keep_frac / 0.3))
+    box = con.box
+    area_frac = float(box.mean())
+    cut = bool(box[0].any() or box[-1].any() or box[:, 0].any() or box[:, -1].any())
+    if cut:
+        confidence *= 0.5  # the box runs out of the frame: fewer edges constrain the fit
+    if area_frac > 0.6:
+        confidence = 0.0  # "box" fills the frame: the table or the wall was taken for it
     focal = float(pm.details.get("focal_px", (w / 2) / math.tan(math.radians(32.5))))
     outline = pm.details.get("box_corners_px")
     details = {
@@ -203,6 +213,8 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
         "frames_used": len(frames),
         "frames_kept": int(con.kept.sum()),
         "best_frame_iou": round(float(con.ious[con.best]), 4),
+        "box_area_frac": round(area_frac, 4),
+        "box_cut_by_frame": cut,
         "segmenter": seg.name,
         "point_map": source.name,
         "seconds": round(time.perf_counter() - t0, 3),
@@ -257,6 +269,18 @@ def corners_method(
         **_overlay(res.pitch_deg, res.roll_deg, res.focal_px, (w, h), res.corners_px),
     }
     return Calibration(res.pitch_deg, res.roll_deg, "corners", confidence, details)
+
+
+def setup_method(frames: Frames, params: CalibrationParams, setup: Any = None) -> Calibration:
+    """A saved camera setup (a ``setups.CameraSetup`` or the path of its JSON file)."""
+    from worker.pipeline.calibration.setups import CameraSetup, load_setup, setup_to_calibration
+
+    if setup is None:
+        raise CalibrationError("Name the saved camera setup to use.")
+    if not isinstance(setup, CameraSetup):
+        setup = load_setup(setup)
+    size = (frames[0][1].shape[1], frames[0][1].shape[0]) if frames else None
+    return setup_to_calibration(setup, size)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -363,6 +387,6 @@ def calibrate_video(
 
         info = info or video.probe(path, video.VideoParams(min_duration_s=0.0))
         frames = read_frames(path, info, params.sampling)
-    if method == "corners":
+    if method in ONE_FRAME_METHODS:
         frames = frames[:1]
     return calibrate_frames(frames, method, params, **options)

@@ -323,17 +323,22 @@ class BoxFitParams:
             about 65-70° in video mode).
         focal_prior_weight: weight of the log-focal prior (0 = focal fully free).
         focal_px: a known focal length (pixels, full size) fixes it.
-        start_pitches_deg: pitch starting points of the local searches.
+        start_pitches_deg, start_yaws_deg: starting points of the scouting searches.
+        scout_iter: Nelder-Mead iterations of each scouting search.
+        refine_best: how many of the best scouts are refined.
         max_iter: Nelder-Mead iterations per start.
         restarts: at most this many restarts of the search from its best point.
         supersample: silhouette anti-aliasing factor.
     """
 
-    work_px: int = 256
+    work_px: int = 200
     hfov_prior_deg: float = 65.0
     focal_prior_weight: float = 0.02
     focal_px: float | None = None
     start_pitches_deg: tuple[float, ...] = (10.0, 32.0)
+    start_yaws_deg: tuple[float, ...] = (-10.0, 0.0, 10.0)
+    scout_iter: int = 150
+    refine_best: int = 1
     max_iter: int = 700
     restarts: int = 4
     supersample: int = 3
@@ -351,6 +356,15 @@ def _soft_iou(a: np.ndarray, b: np.ndarray) -> float:
     inter = float(np.minimum(a, b).sum())
     union = float(np.maximum(a, b).sum())
     return inter / union if union > 0 else 0.0
+
+
+def _nelder_mead(
+    cost: Any, x: np.ndarray, step: np.ndarray, maxiter: int, xatol: float, fatol: float
+) -> Any:
+    simplex = np.vstack([x, x + np.diag(step)])
+    return minimize(cost, x, method="Nelder-Mead",
+                    options={"maxiter": maxiter, "xatol": xatol, "fatol": fatol,
+                             "initial_simplex": simplex})  # fmt: skip
 
 
 def fit_box(box_mask: np.ndarray, params: BoxFitParams | None = None) -> BoxFit:
@@ -404,30 +418,32 @@ def fit_box(box_mask: np.ndarray, params: BoxFitParams | None = None) -> BoxFit:
     x0, x1, y0, y1 = xs.min(), xs.max(), ys.min(), ys.max()
     width_px = max(x1 - x0, 4)
     dist0 = BOX_LENGTH_M * f0 / width_px
-    best: Any = None
+    centre = ((x0 + x1) / 2 / w, (y0 + 0.6 * (y1 - y0)) / h)
+    wide = np.array([8.0, 4.0, 8.0, 0.15, 0.03, 0.03, 0.2])
+    # Scout from a few pitch × yaw starts (roll and yaw trade off, and Nelder-Mead settles in
+    # the nearest dip), then refine the most promising ones.
+    scouts = []
     for p0 in params.start_pitches_deg:
-        start = np.array([p0, 0.0, 0.0, math.log(dist0), (x0 + x1) / 2 / w,
-                          (y0 + 0.6 * (y1 - y0)) / h, 0.0])  # fmt: skip
-        simplex = start + np.diag([8.0, 4.0, 8.0, 0.15, 0.03, 0.03, 0.2])
-        res = minimize(cost, start, method="Nelder-Mead",
-                       options={"maxiter": params.max_iter, "xatol": 1e-3, "fatol": 1e-5,
-                                "initial_simplex": np.vstack([start, simplex])})  # fmt: skip
+        for y0_ in params.start_yaws_deg:
+            start = np.array([p0, 0.0, y0_, math.log(dist0), *centre, 0.0])
+            scouts.append(_nelder_mead(cost, start, wide, params.scout_iter, 1e-3, 1e-5))
+    scouts.sort(key=lambda r: float(r.fun))
+    best: Any = None
+    for res in scouts[: params.refine_best]:
+        res = _nelder_mead(cost, res.x, wide * 0.5, params.max_iter, 1e-3, 1e-5)
+        # Nelder-Mead stalls on this piecewise-smooth cost: restart it from its best point with
+        # a fresh, smaller simplex until a restart no longer helps.
+        step = np.array([3.0, 1.5, 3.0, 0.05, 0.01, 0.01, 0.08])
+        for _ in range(params.restarts):
+            again = _nelder_mead(cost, res.x, step, params.max_iter, 1e-4, 1e-6)
+            improved = float(res.fun - again.fun)
+            if again.fun < res.fun:
+                res = again
+            if improved < 1e-4:
+                break
+            step = step * 0.5
         if best is None or res.fun < best.fun:
             best = res
-    # Nelder-Mead stalls on this piecewise-smooth cost: restart it from the best point with a
-    # fresh, smaller simplex until a restart no longer helps.
-    step = np.array([3.0, 1.5, 3.0, 0.05, 0.01, 0.01, 0.08])
-    for _ in range(params.restarts):
-        x = best.x
-        res = minimize(cost, x, method="Nelder-Mead",
-                       options={"maxiter": params.max_iter, "xatol": 1e-4, "fatol": 1e-6,
-                                "initial_simplex": np.vstack([x, x + np.diag(step)])})  # fmt: skip
-        improved = best.fun - res.fun
-        if res.fun < best.fun:
-            best = res
-        if improved < 1e-4:
-            break
-        step = step * 0.5
     pose = pose_of(best.x)
     fit_iou = 1.0 - float(best.fun) + params.focal_prior_weight * float(best.x[6]) ** 2
     log.debug("box fit: pitch %.2f roll %.2f yaw %.2f f %.0f iou %.3f", pose.pitch_deg,

@@ -1,0 +1,108 @@
+"""Saved camera setups: one calibration reused for later recordings from the same camera placement.
+
+A clinic that films every test from a fixed tripod calibrates once (by marker, by clicking the
+box corners, or automatically) and stores the result under a name. A later recording from that
+setup takes the stored pitch and roll; the frame size is checked so that a setup made in
+landscape is not applied to a portrait recording. Storage here is a small JSON file; the web app
+keeps the same fields in its database.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import asdict, dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from worker.pipeline.analysis import Calibration
+from worker.pipeline.errors import CalibrationError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class CameraSetup:
+    """A named, stored camera orientation.
+
+    Attributes:
+        name: what the therapist calls it ("Room 2 tripod").
+        pitch_deg, roll_deg: the calibration (kinematics convention).
+        method: how it was measured ("corners", "marker", "auto").
+        confidence: that calibration's confidence.
+        image_size: (width, height) of the frames it was measured on, or None.
+        focal_px: focal length used, if known.
+        source: the recording or file it was measured on.
+        created: ISO 8601 UTC time.
+    """
+
+    name: str
+    pitch_deg: float
+    roll_deg: float
+    method: str
+    confidence: float
+    image_size: tuple[int, int] | None = None
+    focal_px: float | None = None
+    source: str = ""
+    created: str = ""
+
+
+def setup_from_calibration(name: str, cal: Calibration, source: str = "") -> CameraSetup:
+    """Turn a calibration into a named setup. Raises CalibrationError for an uncalibrated one."""
+    if cal.pitch_deg is None:
+        raise CalibrationError("An uncalibrated result cannot be saved as a camera setup.")
+    size = cal.details.get("image_size")
+    focal = cal.details.get("focal_px")
+    return CameraSetup(
+        name=name,
+        pitch_deg=float(cal.pitch_deg),
+        roll_deg=float(cal.roll_deg),
+        method=cal.method,
+        confidence=float(cal.confidence),
+        image_size=(int(size[0]), int(size[1])) if size else None,
+        focal_px=float(focal) if focal is not None else None,
+        source=source,
+        created=datetime.now(UTC).isoformat(timespec="seconds"),
+    )
+
+
+def setup_to_calibration(setup: CameraSetup, size: tuple[int, int] | None = None) -> Calibration:
+    """The stored calibration for a recording of frame ``size`` (w, h), checked against it.
+
+    Raises:
+        CalibrationError: the recording's orientation (portrait/landscape) or aspect ratio differs
+            from the setup's, so it cannot be the same camera placement.
+    """
+    if size is not None and setup.image_size is not None:
+        (w0, h0), (w, h) = setup.image_size, size
+        if abs(w0 / h0 - w / h) > 0.02 * (w0 / h0):
+            raise CalibrationError(
+                f"The camera setup {setup.name!r} was measured on {w0}×{h0} frames but this "
+                f"recording is {w}×{h}; it is not the same camera placement. Calibrate again."
+            )
+    details: dict[str, Any] = {"setup": setup.name, "setup_method": setup.method,
+                               "setup_created": setup.created}  # fmt: skip
+    if setup.image_size is not None:
+        details["image_size"] = list(setup.image_size)
+    return Calibration(setup.pitch_deg, setup.roll_deg, "setup", setup.confidence, details)
+
+
+def save_setup(setup: CameraSetup, path: str | Path) -> Path:
+    """Write ``setup`` as JSON to ``path``; returns the path."""
+    path = Path(path)
+    path.write_text(json.dumps(asdict(setup), indent=2) + "\n", encoding="utf-8")
+    return path
+
+
+def load_setup(path: str | Path) -> CameraSetup:
+    """Read a setup written by ``save_setup``. Raises CalibrationError when unreadable."""
+    try:
+        raw = json.loads(Path(path).read_text(encoding="utf-8"))
+        size = raw.get("image_size")
+        raw["image_size"] = tuple(size) if size else None
+        return CameraSetup(**raw)
+    except (OSError, ValueError, TypeError) as exc:
+        raise CalibrationError(
+            f"The camera setup file {Path(path).name} could not be read."
+        ) from exc
