@@ -57,6 +57,9 @@ def test_reference_contents(ref) -> None:
         ref.healthy_features[0, 0] = 1.0  # read-only
     summary = ref.summary()
     assert json.loads(json.dumps(summary)) == summary and summary["frames"] == ref.n_frames
+    scores = ref.member_scores()
+    assert [s["recording_id"] for s in scores] == [m.recording_id for m in ref.members]
+    assert sum(s["frames"] for s in scores) == ref.n_frames
 
 
 def test_build_refuses_a_single_subject() -> None:
@@ -179,3 +182,11 @@ def test_leave_subject_out_groups_by_subject_not_by_recording() -> None:
     by_recording = _brute_force_lso(ref.healthy_features, ref.healthy_recording, ref.params.k)
     take0 = ref.healthy_recording == 0
     assert (by_recording[take0] < expect[take0]).mean() > 0.9  # the other take would leak
+
+
+def test_build_is_deterministic() -> None:
+    m = members(8, 3, seconds=4.0)
+    a, b = (reference.build_reference(m, ReferenceParams(umap_neighbors=8)) for _ in range(2))
+    np.testing.assert_array_equal(a.healthy_umap, b.healthy_umap)
+    np.testing.assert_array_equal(a.healthy_features, b.healthy_features)
+    assert a.B == b.B

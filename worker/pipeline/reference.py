@@ -189,6 +189,15 @@ class Reference:
             self._cache["umap_knn"] = _nn_index(self.healthy_features[self.umap_fit_rows])
         return self._cache["umap_knn"]
 
+    def member_scores(self) -> list[dict[str, Any]]:
+        """Each member's leave-subject-out score and frame count (for the admin page)."""
+        frames = np.bincount(self.healthy_recording, minlength=len(self.members))
+        return [
+            {"subject_id": m.subject_id, "recording_id": m.recording_id,
+             "score": float(sc), "frames": int(n), "synthetic": m.synthetic}
+            for m, sc, n in zip(self.members, self.healthy_scores, frames, strict=True)
+        ]  # fmt: skip
+
     def summary(self) -> dict[str, Any]:
         """JSON-ready description (no big arrays) for CLIs and admin pages."""
         return {
