@@ -144,10 +144,15 @@ def estimate_pitch(points: np.ndarray, front_mask: np.ndarray, roll_deg: float =
     front = np.asarray(front_mask, bool)
     if front.shape != np.shape(points)[:2]:
         raise ValueError(f"front_mask {front.shape} does not match points {np.shape(points)}")
-    n = surface_normals(points)
+    if not front.any():
+        raise CalibrationError("The box's front face could not be measured in the chosen frame.")
+    # Only the front face's bounding box (plus the forward neighbours) is needed.
+    rows, cols = np.nonzero(front.any(axis=1))[0], np.nonzero(front.any(axis=0))[0]
+    r0, r1, c0, c1 = rows[0], rows[-1] + 2, cols[0], cols[-1] + 2
+    n = surface_normals(np.asarray(points)[r0:r1, c0:c1])
     if roll_deg:
         n = unroll(n, roll_deg)
-    theta = pitch_angles(n)[front]
+    theta = pitch_angles(n)[front[r0:r1, c0:c1]]
     theta = theta[np.isfinite(theta)]
     if theta.size == 0:
         raise CalibrationError("The box's front face could not be measured in the chosen frame.")
