@@ -129,8 +129,14 @@ def make_subject(seed: int, index: int) -> Subject:
 
 
 @dataclass
-class _Plan:
-    """What a condition may change: keyframes (K, channels), finger angles, tempo."""
+class MovementPlan:
+    """One subject's movement under one condition; a condition edits it in place.
+
+    Attributes:
+        keys: (K, 8) keyframe values, PHASES × CHANNELS, degrees (grips 0..1).
+        finger_open, finger_closed: (14,) finger flexion with the hand open / closed, degrees.
+        period_s: seconds per cycle; hold_s: pause before the grasp and the release, seconds.
+    """
 
     keys: np.ndarray
     finger_open: np.ndarray
@@ -139,7 +145,7 @@ class _Plan:
     hold_s: float = 0.0
 
 
-def _trunk_compensation(p: _Plan, s: float) -> None:
+def _trunk_compensation(p: MovementPlan, s: float) -> None:
     reach = np.clip((90.0 - p.keys[:, _C["elbow"]]) / 45.0, 0.0, 1.0)  # extended = reaching
     p.keys[:, _C["trunk"]] += s * (15.0 + 30.0 * reach)
     p.keys[:, _C["lean"]] += s * 8.0
@@ -147,23 +153,23 @@ def _trunk_compensation(p: _Plan, s: float) -> None:
     p.keys[:, _C["elbow"]] += s * 10.0
 
 
-def _reduced_elbow_extension(p: _Plan, s: float) -> None:
+def _reduced_elbow_extension(p: MovementPlan, s: float) -> None:
     elbow = p.keys[:, _C["elbow"]]
     p.keys[:, _C["elbow"]] = elbow + s * 0.9 * np.clip(105.0 - elbow, 0.0, None)
     p.keys[:, _C["shoulder"]] += s * 18.0
     p.keys[:, _C["trunk"]] += s * 4.0
 
 
-def _flexed_fingers(p: _Plan, s: float) -> None:
+def _flexed_fingers(p: MovementPlan, s: float) -> None:
     p.finger_open = p.finger_open + s * 0.9 * (p.finger_closed - p.finger_open + 15.0)
     p.finger_closed = p.finger_closed + s * 15.0
 
 
-def _wrist_flexion(p: _Plan, s: float) -> None:
+def _wrist_flexion(p: MovementPlan, s: float) -> None:
     p.keys[:, _C["wrist"]] += s * 55.0
 
 
-def _slow_cycles(p: _Plan, s: float) -> None:
+def _slow_cycles(p: MovementPlan, s: float) -> None:
     p.period_s *= 1.0 + 2.0 * s
     p.hold_s = 0.6 * s
 
@@ -173,7 +179,7 @@ class Condition:
     """An impaired variant: what it models and how severity s changes a subject's movement."""
 
     description: str
-    apply: Callable[[_Plan, float], None]
+    apply: Callable[[MovementPlan, float], None]
     changes_posture: bool = True
 
 
@@ -200,11 +206,13 @@ CONDITIONS: dict[str, Condition] = {
 HEALTHY = "healthy"
 
 
-def _plan(subject: Subject, condition: str, severity: float) -> _Plan:
+def _plan(subject: Subject, condition: str, severity: float) -> MovementPlan:
     base = HEALTHY_KEYS + subject.key_offset
     mean = base.mean(axis=0)
     keys = mean + (base - mean) * subject.key_gain
-    plan = _Plan(keys, subject.finger_open.copy(), subject.finger_closed.copy(), subject.period_s)
+    plan = MovementPlan(
+        keys, subject.finger_open.copy(), subject.finger_closed.copy(), subject.period_s
+    )
     if condition != HEALTHY:
         if condition not in CONDITIONS:
             raise ValueError(
@@ -219,7 +227,7 @@ def _plan(subject: Subject, condition: str, severity: float) -> _Plan:
 
 
 def drive_angles(
-    plan: _Plan, duration_s: float, rng: np.random.Generator
+    plan: MovementPlan, duration_s: float, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sample the keyframed cycle at 22 fps.
 
