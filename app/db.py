@@ -24,6 +24,7 @@ def make_engine(url: str, *, echo: bool = False) -> Engine:
         def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:
             cur = dbapi_conn.cursor()
             cur.execute("PRAGMA journal_mode=WAL")  # web and worker processes share the file
+            cur.execute("PRAGMA synchronous=NORMAL")  # safe with WAL; no fsync per commit
             cur.execute("PRAGMA foreign_keys=ON")
             cur.execute("PRAGMA busy_timeout=30000")
             cur.close()

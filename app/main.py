@@ -12,6 +12,7 @@ from app.config import Settings, get_settings
 from app.deps import LoginRequiredError
 from app.routes import admin, auth, health, patients, recordings, reports
 from app.templating import STATIC_DIR, render
+from app.timing import ServerTimingMiddleware
 
 
 def _wants_json(request: Request) -> bool:
@@ -33,6 +34,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         same_site="lax",
         https_only=s.cookie_secure,
     )
+    app.add_middleware(ServerTimingMiddleware)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     for module in (health, auth, patients, recordings, reports, admin):
         app.include_router(module.router)

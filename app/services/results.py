@@ -41,7 +41,8 @@ ANGLE_NAMES: tuple[str, ...] = (
     "trunk",
 )
 ARM = ("shoulder", "elbow", "wrist", "trunk")
-MAX_POINTS = 3000
+MAX_POINTS = 1500  # points per trace sent to the browser
+HEALTHY_POINTS = 2500
 HEALTHY_ANGLES = "healthy_angles.npz"
 SIDE_COLOURS = {"MI": "#d62728", "LI": "#1f77b4", "dominant": "#2ca02c", "non-dominant": "#ff7f0e"}
 
@@ -127,8 +128,8 @@ def _healthy_umap_cached(path: str, _mtime: float) -> np.ndarray | None:
     except Exception:
         return None
     xy = np.asarray(ref.healthy_umap, dtype=np.float32)
-    if len(xy) > MAX_POINTS * 2:
-        xy = xy[np.random.default_rng(0).choice(len(xy), MAX_POINTS * 2, replace=False)]
+    if len(xy) > HEALTHY_POINTS:
+        xy = xy[np.random.default_rng(0).choice(len(xy), HEALTHY_POINTS, replace=False)]
     return xy
 
 
@@ -187,9 +188,9 @@ def angle_series_figure(folder: Path | None) -> dict[str, Any] | None:
             {"type": "scattergl", "mode": "lines", "name": name, "x": _list(t[step]), "y": _list(y)}
         )
     layout = {
-        "title": "Joint angles over time",
-        "xaxis": {"title": "time (s)"},
-        "yaxis": {"title": "degrees"},
+        "title": {"text": "Joint angles over time"},
+        "xaxis": {"title": {"text": "time (s)"}},
+        "yaxis": {"title": {"text": "degrees"}},
         "height": 360,
         "margin": {"t": 40},
     }
@@ -197,7 +198,12 @@ def angle_series_figure(folder: Path | None) -> dict[str, Any] | None:
 
 
 def _list(a: np.ndarray) -> list[float | None]:
-    return [None if not np.isfinite(v) else round(float(v), 2) for v in a]
+    """Rounded values for JSON; NaN/inf become None (null)."""
+    a = np.round(np.asarray(a, dtype=np.float64), 2)
+    finite = np.isfinite(a)
+    if finite.all():
+        return list(a.tolist())
+    return [v if ok else None for v, ok in zip(a.tolist(), finite.tolist(), strict=True)]
 
 
 def recording_context(session: Session, *, recording: Recording) -> dict[str, Any]:
@@ -234,12 +240,13 @@ def recording_context(session: Session, *, recording: Recording) -> dict[str, An
 
 
 def umap_figure(
-    session: Session,
+    session: Session | None,
     *,
     reference: ReferenceSet | None,
     points: list[tuple[str, str, np.ndarray | None]],
+    per_trace: int = MAX_POINTS,
 ) -> dict[str, Any] | None:
-    """Healthy UMAP in grey, each (label, side, coords (n, 2)) on top."""
+    """Healthy UMAP in grey, each (label, side, coords (n, 2)) on top (≤ per_trace points)."""
     healthy = healthy_umap(reference)
     if healthy is None and not any(p is not None for _, _, p in points):
         return None
@@ -259,7 +266,7 @@ def umap_figure(
     for k, (label, side, xy) in enumerate(points):
         if xy is None or len(xy) == 0:
             continue
-        xy = xy[_thin(len(xy), 1500)]
+        xy = xy[_thin(len(xy), per_trace)]
         traces.append(
             {
                 "type": "scattergl",
@@ -277,10 +284,10 @@ def umap_figure(
         )
     version = reference.version if reference else "?"
     layout = {
-        "title": f"UMAP: frames on the healthy reference ({version})",
+        "title": {"text": f"UMAP: frames on the healthy reference ({version})"},
         "height": 480,
-        "xaxis": {"title": "UMAP 1"},
-        "yaxis": {"title": "UMAP 2"},
+        "xaxis": {"title": {"text": "UMAP 1"}},
+        "yaxis": {"title": {"text": "UMAP 2"}},
         "margin": {"t": 40},
     }
     return {"data": traces, "layout": layout}
@@ -365,18 +372,18 @@ def patient_report(session: Session, *, patient: Patient) -> dict[str, Any]:
     score_fig = {
         "data": [*score_traces, healthy_line],
         "layout": {
-            "title": "Deviation score per side over visits",
+            "title": {"text": "Deviation score per side over visits"},
             "height": 340,
-            "yaxis": {"title": "score (D / B)", "rangemode": "tozero"},
+            "yaxis": {"title": {"text": "score (D / B)"}, "rangemode": "tozero"},
             "margin": {"t": 40},
         },
     }
     block_fig = {
         "data": block_traces,
         "layout": {
-            "title": "Blocks moved per side over visits",
+            "title": {"text": "Blocks moved per side over visits"},
             "height": 340,
-            "yaxis": {"title": "blocks / 60 s", "rangemode": "tozero"},
+            "yaxis": {"title": {"text": "blocks / 60 s"}, "rangemode": "tozero"},
             "margin": {"t": 40},
         },
     }
@@ -387,7 +394,7 @@ def patient_report(session: Session, *, patient: Patient) -> dict[str, Any]:
         "versions": sorted(versions),
         "score_fig": score_fig,
         "block_fig": block_fig,
-        "umap_fig": umap_figure(session, reference=ref, points=umap_points),
+        "umap_fig": umap_figure(session, reference=ref, points=umap_points, per_trace=300),
         "dist_fig": distribution_figure(dist, healthy_angles(ref)),
     }
 
@@ -395,41 +402,50 @@ def patient_report(session: Session, *, patient: Patient) -> dict[str, Any]:
 def distribution_figure(
     patient: dict[str, list[np.ndarray]], healthy: np.ndarray | None
 ) -> dict[str, Any] | None:
-    """Box plots per angle: healthy vs each side of this patient (valid frames)."""
+    """Box plots per angle (valid frames): healthy vs each side of this patient.
+
+    Quartiles and 5th/95th-percentile whiskers are computed here, so the page carries a few
+    numbers per box rather than every frame.
+    """
     if not patient and healthy is None:
         return None
-    names = [*list(ARM), "index_mcp", "index_pip", "middle_mcp", "thumb_mcp", "thumb_ip"]
-    traces = []
+    names = [*ARM, "index_mcp", "index_pip", "middle_mcp", "thumb_mcp", "thumb_ip"]
+    cols = [ANGLE_NAMES.index(n) for n in names]
     groups: list[tuple[str, np.ndarray, str | None]] = []
     if healthy is not None and len(healthy):
         groups.append(("healthy", healthy, "#7f7f7f"))
     for side, arrays in sorted(patient.items()):
         if arrays:
             groups.append((side, np.concatenate(arrays), SIDE_COLOURS.get(side)))
+    traces = []
     for label, vals, colour in groups:
-        step = _thin(len(vals), 800)
-        xs: list[str] = []
-        ys: list[float | None] = []
-        for name in names:
-            col = vals[step, ANGLE_NAMES.index(name)]
-            col = col[np.isfinite(col)]
-            xs += [name] * len(col)
-            ys += _list(col)
+        sub = vals[:, cols].astype(np.float64)
+        if not np.isfinite(sub).any():
+            continue
+        with np.errstate(all="ignore"):
+            import warnings
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                q = np.nanpercentile(sub, [5, 25, 50, 75, 95], axis=0)
         traces.append(
             {
                 "type": "box",
                 "name": label,
-                "x": xs,
-                "y": ys,
-                "boxpoints": False,
+                "x": names,
+                "q1": _list(q[1]),
+                "median": _list(q[2]),
+                "q3": _list(q[3]),
+                "lowerfence": _list(q[0]),
+                "upperfence": _list(q[4]),
                 "marker": {"color": colour},
             }
         )
     layout = {
-        "title": "Joint-angle distributions vs healthy",
+        "title": {"text": "Joint-angle distributions vs healthy (5–95 %)"},
         "boxmode": "group",
         "height": 420,
-        "yaxis": {"title": "degrees"},
+        "yaxis": {"title": {"text": "degrees"}},
         "margin": {"t": 40},
     }
     return {"data": traces, "layout": layout}
@@ -452,7 +468,7 @@ def reference_figures(ref: ReferenceSet) -> dict[str, Any]:
                 },
             ],
             "layout": {
-                "title": "PCA explained variance (finger angles)",
+                "title": {"text": "PCA explained variance (finger angles)"},
                 "height": 300,
                 "margin": {"t": 40},
             },
@@ -473,13 +489,13 @@ def reference_figures(ref: ReferenceSet) -> dict[str, Any]:
                     }
                 ],
                 "layout": {
-                    "title": "Healthy leave-subject-out scores",
+                    "title": {"text": "Healthy leave-subject-out scores"},
                     "height": 300,
                     "margin": {"t": 40},
-                    "xaxis": {"title": "score"},
+                    "xaxis": {"title": {"text": "score"}},
                 },
             }
         except Exception:
             out["scores_fig"] = None
-        out["umap_fig"] = umap_figure(None, reference=ref, points=[])  # type: ignore[arg-type]
+        out["umap_fig"] = umap_figure(None, reference=ref, points=[])
     return out

@@ -1,0 +1,106 @@
+"""Headless Chromium: log in, create a patient and a visit, upload a clip, watch the progress
+bar reach done, see the score and the UMAP plot. Screenshots go to test-artifacts/."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from .conftest import PASSWORD, purge_queues
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+        "--disable-component-update", "--disable-sync", "--no-first-run"]  # fmt: skip
+
+
+@pytest.fixture()
+def live_server(app: Any) -> Iterator[str]:
+    import uvicorn
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    for _ in range(100):
+        if server.started:
+            break
+        time.sleep(0.05)
+    yield f"http://127.0.0.1:{port}"
+    server.should_exit = True
+    thread.join(10)
+
+
+@pytest.fixture()
+def page(artifacts_dir: Path) -> Iterator[Any]:
+    if not Path(CHROMIUM).exists():
+        pytest.skip("Chromium is not installed at /usr/bin/chromium")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        pg = browser.new_page(viewport={"width": 1280, "height": 900})
+        yield pg
+        browser.close()
+
+
+def _clip(request: pytest.FixtureRequest) -> tuple[Path, bool]:
+    try:
+        return request.getfixturevalue("person_clip"), True
+    except pytest.skip.Exception:
+        return request.getfixturevalue("blank_clip"), False
+
+
+def test_therapist_flow(
+    request: pytest.FixtureRequest, web_env: dict[str, str], auth: Any, live_server: str,
+    page: Any, start_worker: Any, artifacts_dir: Path, active_reference: Any,
+) -> None:  # fmt: skip
+    clip, has_person = _clip(request)
+    purge_queues(web_env)
+    start_worker("browser")
+    auth.make_user("therapist", "browser@clinic.test")
+    shot = lambda name: page.screenshot(path=str(artifacts_dir / f"web-{name}.png"), full_page=True)  # noqa: E731
+
+    page.goto(f"{live_server}/patients")
+    assert "/login" in page.url
+    page.fill("input[name=email]", "browser@clinic.test")
+    page.fill("input[name=password]", PASSWORD)
+    page.click("button[type=submit]")
+    page.wait_for_url("**/patients")
+    page.click("text=New patient")
+    page.fill("input[name=code]", "BROWSER-01")
+    page.fill("input[name=birth_year]", "1962")
+    page.select_option("select[name=affected_side]", "right")
+    page.click("button:has-text('Save')")
+    page.wait_for_url("**/patients/*")
+    page.fill("#new-visit input[name=fma_ue]", "38")
+    page.click("#new-visit button")
+    page.wait_for_url("**/visits/*")
+    shot("1-visit")
+    page.set_input_files("#upload-file", str(clip))
+    page.select_option("#upload-form select[name=hand]", "right")
+    page.select_option("#upload-form select[name=side]", "MI")
+    page.fill("#upload-form input[name=block_count]", "37")
+    page.click("#upload-button")
+    page.wait_for_url("**/recordings/*", timeout=60_000)
+    shot("2-processing")
+    page.wait_for_selector("#status[data-status=done], #status[data-status=failed]",
+                           timeout=240_000)  # fmt: skip
+    page.wait_for_load_state("load")
+    if not has_person:
+        assert "No person was found" in page.inner_text("#failure-reason")
+        shot("3-failed")
+        return
+    page.wait_for_selector("#umap-plot[data-rendered='1']", timeout=30_000)
+    assert page.inner_text("#score-value").strip()
+    assert "R-SYN-TEST" in page.inner_text("#score-reference")
+    assert page.locator("#umap-plot .main-svg").count() > 0
+    shot("3-done")
