@@ -39,3 +39,7 @@ if "$VENV/bin/python" -m pip show -q opencv-contrib-python >/dev/null 2>&1; then
 fi
 "$VENV/bin/python" -c "import cv2, mediapipe, numpy; assert numpy.__version__ < '2'" \
   || { echo "install.sh: the environment in $VENV is broken" >&2; exit 1; }
+# plotly.js for the dashboard, served from static/ (no CDN: clinics may be offline). The app also
+# copies it on start when missing (app/assets.py); this makes a fresh install complete offline.
+"$VENV/bin/python" -c "from app.assets import ensure_plotly; assert ensure_plotly()" \
+  || echo "install.sh: could not copy plotly.min.js into static/vendor" >&2

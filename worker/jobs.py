@@ -402,3 +402,25 @@ def save_healthy_angles(path: Path, tables: list[Any], max_frames: int = 20000) 
 def reference_members_for(session: Any, *, reference_set_id: int) -> list[ReferenceMember]:
     q = select(ReferenceMember).where(ReferenceMember.reference_set_id == reference_set_id)
     return list(session.scalars(q))
+
+
+RUNNING = (Status.calibrating.value, Status.pose.value, Status.scoring.value)
+
+
+def requeue_orphans() -> list[int]:
+    """Send again the analysis of every recording left in a running state; returns their ids."""
+    from worker.tasks import analyze_recording
+
+    settings = get_settings()
+    with session_scope() as s:
+        ids = list(s.scalars(select(Recording.id).where(Recording.status.in_(RUNNING))))
+        for rid in ids:
+            rec = s.get(Recording, rid)
+            if rec is not None:
+                rec.status, rec.stage, rec.progress = Status.queued.value, "requeued", 0.0
+        s.commit()
+    for rid in ids:
+        analyze_recording.apply_async(args=(rid,), queue=settings.queue("default"))
+    if ids:
+        log.info("requeued %d interrupted recording(s)", len(ids))
+    return ids

@@ -173,6 +173,19 @@ def reset_for_retry(session: Session, *, recording: Recording) -> None:
     recording.updated_at = utcnow()
 
 
+STALE_AFTER_S = 15 * 60
+
+
+def is_stale(recording: Recording) -> bool:
+    """Not finished and untouched for a long time: its worker probably died; offer a retry."""
+    if recording.finished or recording.updated_at is None:
+        return False
+    updated = recording.updated_at
+    if updated.tzinfo is None:
+        updated = updated.replace(tzinfo=utcnow().tzinfo)
+    return (utcnow() - updated).total_seconds() > STALE_AFTER_S
+
+
 STAGE_LABELS = {
     "queued": "Queued",
     "calibrating": "Calibrating",

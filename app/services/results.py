@@ -224,8 +224,11 @@ def recording_context(session: Session, *, recording: Recording) -> dict[str, An
                 )
             ],
         )
+    from app.services.recordings import is_stale
+
     return {
         "rec": recording,
+        "stale": is_stale(recording),
         "visit": recording.visit,
         "patient": recording.visit.patient if recording.visit else None,
         "subject": recording.healthy_subject,

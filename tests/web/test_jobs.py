@@ -137,3 +137,23 @@ def test_reference_build_job(db: Any, factory: Any, tmp_path: Path, monkeypatch:
     references.activate(db, reference=ref)
     db.commit()
     assert jobs.active_reference_id() == ref.id
+
+
+def test_orphans_requeued_and_stale_offers_retry(
+    web_env: dict[str, str], db: Any, factory: Any, auth: Any, client: Any
+) -> None:
+    from app.models import utcnow
+    from tests.web.conftest import purge_queues
+
+    purge_queues(web_env)
+    rec = factory("recording", status="pose", progress=0.4, video_path="videos/x.mp4")
+    assert jobs.requeue_orphans() == [rec.id]
+    db.expire_all()
+    assert db.get(Recording, rec.id).status == "queued"
+    purge_queues(web_env)
+    old = factory("recording", status="pose", progress=0.4)
+    old.updated_at = utcnow() - dt.timedelta(hours=1)
+    db.commit()
+    auth.login()
+    assert 'id="retry"' in client.get(f"/recordings/{old.id}").text
+    assert 'id="retry"' not in client.get(f"/recordings/{rec.id}").text
