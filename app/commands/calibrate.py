@@ -10,6 +10,10 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from worker.pipeline.analysis import Calibration
 
 
 def _corners(text: str) -> list[float]:
@@ -40,6 +44,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--setup", type=Path, default=None, help="camera setup file (--method setup)")
     p.add_argument("--save-setup", type=Path, default=None, help="also save as a camera setup")
     p.add_argument("--name", default=None, help="name of the saved setup (default: file stem)")
+    p.add_argument("--overlay", type=Path, default=None,
+                   help="write the best frame with box outline and horizon")  # fmt: skip
     p.set_defaults(func=run)
 
 
@@ -66,6 +72,8 @@ def run(args: argparse.Namespace) -> int:
         "best_frame": cal.details.get("best_frame"),
         "details": cal.details,
     }
+    if args.overlay is not None:
+        out["overlay"] = str(_write_overlay(args.source, cal, args.overlay))
     if args.save_setup is not None:
         from worker.pipeline.calibration.setups import save_setup, setup_from_calibration
 
@@ -74,3 +82,20 @@ def run(args: argparse.Namespace) -> int:
         out["saved_setup"] = str(args.save_setup)
     print(json.dumps(out))
     return 0
+
+
+def _write_overlay(source: Path, cal: Calibration, path: Path) -> Path:
+    from worker.pipeline import video
+    from worker.pipeline.calibration import IMAGE_SUFFIXES, read_image
+    from worker.pipeline.calibration.overlay import write_overlay
+
+    if source.suffix.lower() in IMAGE_SUFFIXES:
+        rgb = read_image(source)[0][1]
+    else:
+        info = video.probe(source, video.VideoParams(min_duration_s=0.0))
+        k = int(cal.details.get("best_frame") or 0)
+        frame = next(video.iter_frames(source, info, start_index=k, stop_index=k + 1), None)
+        if frame is None:
+            frame = next(video.iter_frames(source, info, stop_index=1))
+        rgb = frame.rgb
+    return write_overlay(rgb, cal, path)

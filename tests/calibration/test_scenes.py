@@ -1,7 +1,7 @@
 """Known answers: the automatic default on rendered BBT scenes none of which were used for tuning.
 
-Tuning used seeds 1000 and up; these are seeds 0-49. Issue 5's targets: median |pitch error|
-≤ 1.5°, 95th percentile ≤ 4°, box-mask mIoU ≥ 0.90.
+Tuning used seeds 0-49 and 1000-1999; these are seeds 5000-5049, never looked at while tuning.
+Issue 5's targets: median |pitch error| ≤ 1.5°, 95th percentile ≤ 4°, box-mask mIoU ≥ 0.90.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from worker.pipeline.calibration.scenes import SceneParams, render_scene
 from worker.pipeline.kinematics import camera_to_world
 
 log = logging.getLogger(__name__)
-SEEDS = range(50)
+SEEDS = range(5000, 5050)
 PARAMS = SceneParams(size=(480, 270))
 N_FRAMES = 4
 

@@ -233,14 +233,21 @@ def marker_method(frames: Frames, params: CalibrationParams, **options: Any) -> 
     res = marker_calibration(frames, MarkerParams(**options))
     h, w = frames[0][1].shape[:2]
     found = len(res.frames_found) / max(res.frames_searched, 1)
-    # Confident when seen often and the planar pose is unambiguous.
-    confidence = min(1.0, found / 0.2) * float(np.clip((1.0 - res.ambiguity) / 0.5, 0.2, 1.0))
+    # Confident when seen often, big enough in the image and the planar pose is unambiguous. A
+    # marker a few tens of pixels wide still gives the pitch (±1°) but hardly the roll: its
+    # perspective distortion, which the roll rests on, is below a pixel.
+    side = float(
+        np.linalg.norm(np.roll(res.corners_px, -1, axis=0) - res.corners_px, axis=1).mean()
+    )
+    confidence = (min(1.0, found / 0.2) * float(np.clip((1.0 - res.ambiguity) / 0.5, 0.2, 1.0))
+                  * min(1.0, side / 60.0))  # fmt: skip
     details = {
         "best_frame": int(res.frames_found[0]),
         "frames_used": res.frames_searched,
         "frames_found": len(res.frames_found),
         "marker_id": res.marker_id,
         "marker_corners_px": np.round(res.corners_px, 2).tolist(),
+        "marker_side_px": round(side, 1),
         "reprojection_px": round(res.reprojection_px, 3),
         "pose_ambiguity": round(res.ambiguity, 3),
         **_overlay(res.pitch_deg, res.roll_deg, res.focal_px, (w, h), None),

@@ -246,13 +246,18 @@ class WoodColorParams:
     """Colour band of a plain wooden BBT box (OpenCV HSV: hue 0-180, sat/value 0-255).
 
     Attributes:
-        hue: accepted hue range; sat: saturation range; min_value: darkest accepted pixel.
+        hue: the hue range wood can take under any white balance; the band actually used is
+            ``hue_half_width`` either side of the most common hue inside it (adapts to the
+            camera's colour cast).
+        hue_half_width: half width of that band.
+        sat: saturation range; min_value: darkest accepted pixel.
         work_px: frames are segmented at this long side, then scaled back.
         open_px, close_px: morphological opening / closing kernel at work size.
     """
 
-    hue: tuple[int, int] = (12, 26)
-    sat: tuple[int, int] = (80, 225)
+    hue: tuple[int, int] = (6, 30)
+    hue_half_width: int = 6
+    sat: tuple[int, int] = (50, 225)
     min_value: int = 40
     work_px: int = 320
     open_px: int = 3
@@ -260,7 +265,7 @@ class WoodColorParams:
 
 
 class WoodColorSegmenter:
-    """Box pixels by colour: the largest wood-coloured component with its holes filled.
+    """Box pixels by colour: the most saturated wood-coloured component, holes filled.
 
     Labels box pixels REST (2); it cannot tell the front face apart, the point-map source does.
     """
@@ -286,14 +291,26 @@ def segment_wood(rgb: np.ndarray, params: WoodColorParams) -> np.ndarray:
     hsv = cv2.cvtColor(small, cv2.COLOR_RGB2HSV)
     lo = np.array([params.hue[0], params.sat[0], params.min_value], np.uint8)
     hi = np.array([params.hue[1], params.sat[1], 255], np.uint8)
+    candidates = cv2.inRange(hsv, lo, hi)
+    sel = candidates > 0
+    sat_excess = hsv[..., 1][sel].astype(float) - params.sat[0]
+    hist = np.bincount(hsv[..., 0][sel], weights=sat_excess, minlength=181)[: params.hue[1] + 1]
+    if hist.sum() > 0:
+        peak = int(np.argmax(np.convolve(hist, np.ones(5), mode="same")))
+        lo[0] = max(params.hue[0], peak - params.hue_half_width)
+        hi[0] = min(params.hue[1], peak + params.hue_half_width)
     m = cv2.inRange(hsv, lo, hi)
     m = cv2.morphologyEx(m, cv2.MORPH_OPEN, np.ones((params.open_px,) * 2, np.uint8))
     m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, np.ones((params.close_px,) * 2, np.uint8))
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    n, lab = cv2.connectedComponents(m, connectivity=8)
     if n <= 1:
         return np.zeros((h, w), np.uint8)
-    biggest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    m = np.where(lab == biggest, 255, 0).astype(np.uint8)
+    # The box is the component with the most saturation above the floor (a pale wall or table
+    # may pass the band in places, but weakly).
+    excess = np.clip(hsv[..., 1].astype(float) - params.sat[0], 0, None)
+    weight = np.bincount(lab.ravel(), weights=excess.ravel(), minlength=n)[1:]
+    best = 1 + int(np.argmax(weight))
+    m = np.where(lab == best, 255, 0).astype(np.uint8)
     m = fill_holes(m)
     big = cv2.resize(m, (w, h), interpolation=cv2.INTER_LINEAR) >= 128
     return np.where(big, REST, 0).astype(np.uint8)

@@ -74,7 +74,9 @@ def _detector(params: MarkerParams) -> cv2.aruco.ArucoDetector:
         dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, params.dictionary))
     except AttributeError:
         raise CalibrationError(f"Unknown marker dictionary {params.dictionary!r}.") from None
-    return cv2.aruco.ArucoDetector(dictionary, cv2.aruco.DetectorParameters())
+    det = cv2.aruco.DetectorParameters()
+    det.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX  # the pose needs sub-pixel corners
+    return cv2.aruco.ArucoDetector(dictionary, det)
 
 
 def detect_marker(

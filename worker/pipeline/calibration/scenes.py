@@ -51,6 +51,7 @@ class SceneParams:
         min_elevation_deg: the box is always seen at least this far from above.
         occluders: whether to paint the patient's arms and hands.
         noise_sigma: pixel noise (grey levels).
+        camera_effects: white balance, exposure, vignetting and JPEG compression per scene.
     """
 
     size: tuple[int, int] = (640, 360)
@@ -64,6 +65,7 @@ class SceneParams:
     min_elevation_deg: float = 12.0
     occluders: bool = True
     noise_sigma: float = 3.0
+    camera_effects: bool = True
 
 
 @dataclass(frozen=True)
@@ -290,14 +292,27 @@ def render_scene(
     base = np.clip(base, 0, 255).astype(np.uint8)
     _paint_cubes(base, camera, yaw, floor_hit, rng)
     corners_px = camera.project(box_corners(yaw, center))
+    # The phone's own processing: white balance, exposure, vignetting, compression.
+    h, w = mask.shape
+    gains, quality, vignette = np.ones(3), 100, np.ones((h, w, 1))
+    if params.camera_effects:
+        gains = rng.uniform(0.9, 1.1, 3) * rng.uniform(0.8, 1.15)
+        yy, xx = np.mgrid[0:h, 0:w]
+        r2 = ((xx - w / 2) ** 2 + (yy - h / 2) ** 2) / ((w / 2) ** 2 + (h / 2) ** 2)
+        vignette = (1.0 - rng.uniform(0.0, 0.25) * r2)[..., None]
+        quality = int(rng.integers(60, 93))
     frames = []
     for k in range(n_frames):
         img = base.copy()
         if params.occluders:
             for _ in range(arms):
                 _paint_arm(img, corners_px, rng, phase=2 * math.pi * k / max(n_frames, 1))
-        noisy = img.astype(float) + rng.normal(0, params.noise_sigma, img.shape)
-        frames.append(cv2.GaussianBlur(np.clip(noisy, 0, 255).astype(np.uint8), (3, 3), 0.7))
+        noisy = img.astype(float) * gains + rng.normal(0, params.noise_sigma, img.shape)
+        out = cv2.GaussianBlur(np.clip(noisy * vignette, 0, 255).astype(np.uint8), (3, 3), 0.7)
+        if quality < 100:
+            _, buf = cv2.imencode(".jpg", out[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
+            out = np.ascontiguousarray(cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1])
+        frames.append(out)
     return Scene(frames, mask, camera, yaw, (0.0, 0.0, 0.0), corners_px)
 
 
