@@ -288,13 +288,13 @@ def main() -> int:
     print(f"{'':<18}{'server time (Server-Timing)':>30}{'client time (loopback)':>26}")
     print(
         f"{'page':<18}{'median':>10}{'p95':>10}{'max':>10}{'median':>10}{'p95':>10}"
-        f"{'errors':>6}   (ms)"
+        f"{'errors':>8}   (ms)"
     )
     for name, server, times, errors in rows[0]:
         qs, qc = statistics.quantiles(server, n=20), statistics.quantiles(times, n=20)
         print(
             f"{name:<18}{statistics.median(server):>10.1f}{qs[18]:>10.1f}{max(server):>10.1f}"
-            f"{statistics.median(times):>10.1f}{qc[18]:>10.1f}{errors:>6}"
+            f"{statistics.median(times):>10.1f}{qc[18]:>10.1f}{errors:>8}"
         )
     print(rows[1])
     return 0

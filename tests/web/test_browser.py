@@ -104,3 +104,29 @@ def test_therapist_flow(
     assert "R-SYN-TEST" in page.inner_text("#score-reference")
     assert page.locator("#umap-plot .main-svg").count() > 0
     shot("3-done")
+
+
+def test_demo_dashboard_screenshots(
+    db: Any, auth: Any, live_server: str, page: Any, artifacts_dir: Path
+) -> None:
+    """The synthetic clinic's report and reference pages render their Plotly figures."""
+    from app.models import Patient, ReferenceSet
+    from app.services.demo import load_demo
+
+    load_demo(db, healthy_subjects=3, duration_s=12.0)
+    patient = db.query(Patient).filter_by(code="SYN-P01").one()
+    ref = db.query(ReferenceSet).one()
+    auth.make_user("admin", "admin@clinic.test")
+    page.goto(f"{live_server}/login")
+    page.fill("input[name=email]", "admin@clinic.test")
+    page.fill("input[name=password]", PASSWORD)
+    page.click("button[type=submit]")
+    page.wait_for_url("**/patients")
+    page.goto(f"{live_server}/patients/{patient.id}/report")
+    for plot in ("score-plot", "blocks-plot", "umap-plot", "dist-plot"):
+        page.wait_for_selector(f"#{plot}[data-rendered='1'] .main-svg", timeout=30_000)
+    assert "SYNTHETIC" in page.inner_text("h1")
+    page.screenshot(path=str(artifacts_dir / "web-report.png"), full_page=True)
+    page.goto(f"{live_server}/admin/references/{ref.id}")
+    page.wait_for_selector("#umap-plot[data-rendered='1'] .main-svg", timeout=30_000)
+    page.screenshot(path=str(artifacts_dir / "web-reference.png"), full_page=True)
