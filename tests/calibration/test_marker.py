@@ -67,3 +67,31 @@ def test_real_aruco_clip_recovers_the_table_plane(media_dir) -> None:  # type: i
     assert cal.details["frames_found"] >= 0.3 * cal.details["frames_used"]
     # The README: a camera tilted steeply down, about 45-60°.
     assert cal.pitch_deg is not None and 40.0 <= cal.pitch_deg <= 65.0
+
+
+def test_synthetic_marker_on_box_front() -> None:
+    """A 7 cm marker stuck upright on the front face (720p): its "up" edge gives pitch, roll."""
+    from worker.pipeline.calibration.geometry import BOX_HEIGHT_M, BOX_WIDTH_M, box_axes
+
+    scene = render_scene(17, SceneParams(size=(1280, 720), occluders=False))
+    cam = scene.camera
+    img = cv2.aruco.generateImageMarker(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50),
+                                        3, 200)  # fmt: skip
+    img = cv2.copyMakeBorder(img, 25, 25, 25, 25, cv2.BORDER_CONSTANT, value=(255,))
+    ex, ez, up = box_axes(scene.yaw_deg)
+    mid = -BOX_WIDTH_M / 2 * ez + BOX_HEIGHT_M / 2 * up
+    s = 0.035
+    world = np.array([mid - s * ex + s * up, mid + s * ex + s * up, mid + s * ex - s * up,
+                      mid - s * ex - s * up])  # TL, TR, BR, BL  # fmt: skip
+    dst = cam.project(world).astype(np.float32)
+    src = np.array([[0, 0], [249, 0], [249, 249], [0, 249]], np.float32)
+    H = cv2.getPerspectiveTransform(src, dst)
+    w, h = cam.size
+    warped = cv2.warpPerspective(img, H, (w, h), borderValue=(0,))
+    cover = cv2.warpPerspective(np.full_like(img, 255), H, (w, h), borderValue=(0,))
+    rgb = scene.frames[0].copy()
+    rgb[cover > 128] = np.repeat(warped[cover > 128, None], 3, axis=1)
+    params = MarkerParams(dictionary="DICT_4X4_50", placement="front", focal_px=cam.focal_px)
+    res = marker_calibration([(0, rgb)], params)
+    assert res.pitch_deg == pytest.approx(cam.pitch_deg, abs=3.0)
+    assert res.roll_deg == pytest.approx(cam.roll_deg, abs=3.0)

@@ -43,6 +43,8 @@ class MarkerParams:
         max_side_px: an upscaled frame is never larger than this.
         focal_px: focal length if known; else from ``hfov_prior_deg``.
         hfov_prior_deg: assumed horizontal field of view.
+        pitch_range_deg: camera pitches considered possible (to pick between the two poses a
+            small planar marker allows).
     """
 
     dictionary: str = "DICT_ARUCO_MIP_36h12"
@@ -52,6 +54,7 @@ class MarkerParams:
     max_side_px: int = 2400
     focal_px: float | None = None
     hfov_prior_deg: float = 65.0
+    pitch_range_deg: tuple[float, float] = (-15.0, 89.0)
 
 
 @dataclass(frozen=True)
@@ -177,14 +180,22 @@ def marker_calibration(
     if n == 0:
         raise CalibrationError("The marker's pose could not be computed.")
     errors = np.asarray(errs, float).ravel()
-    order = np.argsort(errors)
-    best = int(order[0])
-    ambiguity = float(errors[order[0]] / errors[order[1]]) if n > 1 and errors[order[1]] > 0 else 0
-    rot, _ = cv2.Rodrigues(rvecs[best])
-    up = _UP_FROM_POSE[params.placement](rot)
-    if params.placement == "table" and up[2] > 0:
-        up = -up  # the visible face of a marker points back towards the camera
-    pitch, roll = pitch_roll_from_up(up)
+    # A small planar target has two poses that fit almost equally well (IPPE returns both).
+    # Keep those that put the camera where it can be (looking down by pitch_range_deg), then
+    # take the better fit.
+    poses = []
+    for i in np.argsort(errors):
+        rot, _ = cv2.Rodrigues(rvecs[int(i)])
+        up = _UP_FROM_POSE[params.placement](rot)
+        if params.placement == "table" and up[2] > 0:
+            up = -up  # the visible face of a marker points back towards the camera
+        pitch, roll = pitch_roll_from_up(up)
+        lo, hi = params.pitch_range_deg
+        poses.append((lo <= pitch <= hi, float(errors[int(i)]), pitch, roll))
+    plausible = [p for p in poses if p[0]] or poses
+    _, best_err, pitch, roll = plausible[0]
+    others = [p[1] for p in poses if p[1] != best_err]
+    ambiguity = best_err / others[0] if others and others[0] > 0 else 0.0
     log.debug("marker %d in %d/%d frames: pitch %.2f roll %.2f (ambiguity %.2f)", marker_id,
               len(found), len(frames), pitch, roll, ambiguity)  # fmt: skip
     return MarkerResult(
@@ -195,6 +206,6 @@ def marker_calibration(
         corners_px=pooled,
         marker_id=marker_id,
         focal_px=float(focal),
-        reprojection_px=float(errors[best]),
+        reprojection_px=best_err,
         ambiguity=ambiguity,
     )
