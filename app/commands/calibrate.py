@@ -36,6 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--method", default="auto", choices=("auto", "marker", "corners", "setup"))
     p.add_argument("--corners", type=_corners, default=None,
                    help="top-rim corners x1,y1,...,x4,y4 in pixels (--method corners)")  # fmt: skip
+    p.add_argument("--frame", type=int, default=None,
+                   help="frame (22 fps timeline) the corners were clicked on")  # fmt: skip
     p.add_argument("--focal", type=float, default=None, help="focal length in pixels, if known")
     p.add_argument("--marker-id", type=int, default=None, help="ArUco id (default: any)")
     p.add_argument("--marker-dict", default="DICT_ARUCO_MIP_36h12", help="cv2.aruco dictionary")
@@ -61,9 +63,9 @@ def run(args: argparse.Namespace) -> int:
         "setup": {"setup": args.setup},
         "auto": {},
     }[args.method]  # fmt: skip
-    cal = calibrate_video(
-        args.source, method=args.method, params=CalibrationParams(focal_px=args.focal), **options
-    )
+    params = CalibrationParams(focal_px=args.focal)
+    cal = calibrate_video(args.source, method=args.method, params=params, frame_index=args.frame,
+                          **options)  # fmt: skip
     out = {
         "pitch_deg": None if cal.pitch_deg is None else round(cal.pitch_deg, 3),
         "roll_deg": round(cal.roll_deg, 3),

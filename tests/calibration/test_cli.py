@@ -94,3 +94,16 @@ def test_analyze_falls_back_to_uncalibrated(scene_files, tmp_path: Path, capsys)
     assert cal.pitch_deg is None and "calibration" in capsys.readouterr().err
     given = resolve_calibration(argparse.Namespace(pitch=12.0, roll=1.0, video=blank))
     assert (given.pitch_deg, given.method) == (12.0, "given")
+
+
+def test_corners_on_a_chosen_video_frame(scene_files, capsys) -> None:  # type: ignore[no-untyped-def]
+    scene = scene_files["scene"]
+    text = ",".join(f"{v:.2f}" for v in scene.corners_px.ravel())
+    args = ["calibrate", str(scene_files["mp4"]), "--method", "corners", "--corners", text,
+            "--frame", "30"]  # fmt: skip
+    assert main(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["best_frame"] == 30
+    assert out["pitch_deg"] == pytest.approx(scene.camera.pitch_deg, abs=0.2)
+    assert main([*args[:-1], "100000"]) == 2
+    assert "no frame" in capsys.readouterr().err

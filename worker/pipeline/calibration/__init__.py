@@ -351,6 +351,21 @@ def read_frames(
     return out
 
 
+def read_frame(path: str | Path, info: Any, index: int) -> list[tuple[int, np.ndarray]]:
+    """The timeline frame ``index`` (22 fps) of a recording, as a one-frame list.
+
+    Raises:
+        CalibrationError: the recording has no such frame.
+    """
+    from worker.pipeline import video
+
+    vparams = video.VideoParams(min_duration_s=0.0, max_duration_s=1e9)
+    frame = next(video.iter_frames(path, info, vparams, index, index + 1), None)
+    if frame is None:
+        raise CalibrationError(f"The recording has no frame {index}.")
+    return [(frame.index, frame.rgb)]
+
+
 def read_image(path: str | Path) -> list[tuple[int, np.ndarray]]:
     """A still photo as a one-frame recording."""
     import cv2
@@ -368,6 +383,7 @@ def calibrate_video(
     info: Any = None,
     method: str = "auto",
     params: CalibrationParams | None = None,
+    frame_index: int | None = None,
     **options: Any,
 ) -> Calibration:
     """Calibrate one recording (or a still image) on sampled frames.
@@ -375,8 +391,10 @@ def calibrate_video(
     Args:
         path: video file, or an image (png/jpg/...).
         info: ``video.probe(path)`` result; probed here when None (videos only).
-        method: "auto", "marker" or "corners" (any registered method).
+        method: "auto", "marker", "corners" or "setup" (any registered method).
         params: backends, thresholds and sampling.
+        frame_index: for the one-frame methods (corners, setup), the timeline frame (22 fps) the
+            corners were clicked on; default the first.
         **options: method options, e.g. ``corners=[x1, y1, ..., x4, y4]``.
 
     Returns:
@@ -393,7 +411,8 @@ def calibrate_video(
         from worker.pipeline import video
 
         info = info or video.probe(path, video.VideoParams(min_duration_s=0.0))
-        frames = read_frames(path, info, params.sampling)
-    if method in ONE_FRAME_METHODS:
-        frames = frames[:1]
+        if method in ONE_FRAME_METHODS:
+            frames = read_frame(path, info, frame_index or 0)
+        else:
+            frames = read_frames(path, info, params.sampling)
     return calibrate_frames(frames, method, params, **options)
