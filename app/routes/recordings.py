@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import logging
+from functools import partial
 from pathlib import Path
 
 from fastapi import APIRouter, HTTPException, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse, RedirectResponse, Response
+from sqlalchemy.orm import Session
+from starlette.requests import ClientDisconnect
 
 from app.config import Settings
 from app.deps import CsrfDep, CurrentUser, SessionDep, SettingsDep
@@ -57,27 +61,31 @@ async def receive_upload(
             settings=settings,
             declared_length=int(length) if length and length.isdigit() else None,
         )
-        rec = recordings.create_recording(
-            session,
-            settings=settings,
-            stored=stored,
-            meta=meta,
-            user=user,
-            visit=visit,
-            healthy_subject=healthy,
-        )
+        # probing the file and the database work run off the event loop
+        rec = await run_in_threadpool(
+            partial(recordings.create_recording, session, settings=settings, stored=stored,
+                    meta=meta, user=user, visit=visit, healthy_subject=healthy)
+        )  # fmt: skip
+    except ClientDisconnect:
+        session.rollback()  # the part file is already gone (stream_to_disk cleans up)
+        log.info("upload interrupted by the client")
+        return JSONResponse({"ok": False, "error": "The upload was interrupted."}, status_code=400)
     except UploadError as exc:
         session.rollback()
         body: dict[str, object] = {"ok": False, "error": exc.message}
         if exc.existing_id:
             body["existing_url"] = f"/recordings/{exc.existing_id}"
         return JSONResponse(body, status_code=exc.status)
+    await run_in_threadpool(_commit_and_enqueue, session, user, rec)
+    log.info("recording %s uploaded (%d bytes)", rec.id, rec.size_bytes or 0)
+    return JSONResponse({"ok": True, "id": rec.id, "url": f"/recordings/{rec.id}"}, status_code=201)
+
+
+def _commit_and_enqueue(session: Session, user: User, rec: Recording) -> None:
     audit.record(session, user=user, action="upload", object_type="recording", object_id=rec.id)
     session.commit()  # the row exists before the job does
     jobs.enqueue_analysis(session, recording=rec)
     session.commit()
-    log.info("recording %s uploaded (%d bytes)", rec.id, rec.size_bytes or 0)
-    return JSONResponse({"ok": True, "id": rec.id, "url": f"/recordings/{rec.id}"}, status_code=201)
 
 
 @router.post("/visits/{visit_id}/recordings")

@@ -338,7 +338,8 @@ def patient_report(session: Session, *, patient: Patient) -> dict[str, Any]:
                 )
             data = read_angles(media_path(rec.artifact_dir)) if rec.status == "done" else None
             if data is not None:
-                dist.setdefault(side, []).append(data[2][data[1]])
+                valid = data[2][data[1]]
+                dist.setdefault(side, []).append(valid[_thin(len(valid), 400)])
             table.append({"visit": v, "rec": rec, "score": score})
     score_traces, block_traces = [], []
     for side, d in sorted(by_side.items()):

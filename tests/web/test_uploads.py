@@ -133,3 +133,26 @@ def test_bad_metadata(client: Any, visit_url: tuple[str, str], blank_clip: Path)
     assert r.status_code == 400 and "hand" in r.json()["error"]
     r = _post(client, url, token, blank_clip.read_bytes(), block_count="many")
     assert r.status_code == 400 and "whole number" in r.json()["error"]
+
+
+def test_interrupted_upload_leaves_nothing(
+    client: Any, db: Any, visit_url: tuple[str, str], blank_clip: Path
+) -> None:
+    from starlette.requests import ClientDisconnect
+
+    from app.config import get_settings
+
+    url, token = visit_url
+
+    def dying():  # type: ignore[no-untyped-def]
+        yield blank_clip.read_bytes()[:5000]
+        raise ClientDisconnect()
+
+    try:
+        r = _post(client, url, token, dying())
+        assert r.status_code == 400
+    except ClientDisconnect:
+        pass  # the test client may surface the client's own error instead of an answer
+    assert db.scalar(select(func.count(Recording.id))) == 0
+    _nothing_half_written(db, get_settings().media_root)
+    assert client.get("/patients").status_code == 200
