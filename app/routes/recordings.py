@@ -17,7 +17,7 @@ from app.deps import CsrfDep, CurrentUser, SessionDep, SettingsDep
 from app.models import HealthySubject, Recording, Status, User, Visit
 from app.services import audit, jobs, recordings, results
 from app.services.recordings import UploadError
-from app.templating import render
+from app.templating import flash, render
 
 log = logging.getLogger(__name__)
 router = APIRouter(dependencies=[CsrfDep])
@@ -128,6 +128,24 @@ def recording_retry(
     jobs.enqueue_analysis(session, recording=rec)
     session.commit()
     return RedirectResponse(f"/recordings/{rec.id}", status_code=303)
+
+
+@router.post("/recordings/{recording_id}/delete")
+def recording_delete(
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    user: CurrentUser,
+    recording_id: int,
+) -> Response:
+    rec = get_recording(session, recording_id, user)
+    back = f"/visits/{rec.visit_id}" if rec.visit_id else f"/admin/healthy/{rec.healthy_subject_id}"
+    recordings.delete_recording(session, recording=rec, settings=settings)
+    audit.record(session, user=user, action="delete", object_type="recording",
+                 object_id=recording_id)  # fmt: skip
+    session.commit()
+    flash(request, f"Recording #{recording_id} deleted.")
+    return RedirectResponse(back, status_code=303)
 
 
 def _artifact(rec: Recording, settings: Settings, rel: str) -> Path:

@@ -162,6 +162,19 @@ def create_recording(
     return rec
 
 
+def delete_recording(session: Session, *, recording: Recording, settings: Settings) -> None:
+    """Delete the row (scores, calibration, angles cascade), its video and its analysis folder."""
+    import shutil
+
+    paths = [settings.media_root / recording.video_path] if recording.video_path else []
+    analysis = settings.media_root / "analyses" / str(recording.id)
+    session.delete(recording)
+    session.flush()
+    for p in paths:
+        p.unlink(missing_ok=True)
+    shutil.rmtree(analysis, ignore_errors=True)
+
+
 def reset_for_retry(session: Session, *, recording: Recording) -> None:
     """Back to queued so the task runs it again from the start."""
     recording.status = Status.queued.value

@@ -36,6 +36,7 @@ MATRIX = [
     ("GET", "/recordings/{recording_id}", LOGIN),
     ("GET", "/api/recordings/{recording_id}/status", LOGIN),
     ("POST", "/recordings/{recording_id}/retry", LOGIN),
+    ("POST", "/recordings/{recording_id}/delete", LOGIN),
     ("GET", "/recordings/{recording_id}/files/{name}", LOGIN),
     ("GET", "/recordings/{recording_id}/overlays/{name}", LOGIN),
     ("GET", "/admin/users", ADMIN),

@@ -156,3 +156,20 @@ def test_interrupted_upload_leaves_nothing(
     assert db.scalar(select(func.count(Recording.id))) == 0
     _nothing_half_written(db, get_settings().media_root)
     assert client.get("/patients").status_code == 200
+
+
+def test_delete_recording(
+    client: Any, db: Any, visit_url: tuple[str, str], blank_clip: Path
+) -> None:
+    from app.config import get_settings
+    from app.models import AuditEvent
+
+    url, token = visit_url
+    rid = _post(client, url, token, blank_clip.read_bytes()).json()["id"]
+    video = get_settings().media_root / db.get(Recording, rid).video_path
+    assert video.is_file()
+    r = client.post(f"/recordings/{rid}/delete", data={"csrf_token": token})
+    assert r.status_code == 303 and r.headers["location"].startswith("/visits/")
+    db.expire_all()
+    assert db.get(Recording, rid) is None and not video.exists()
+    assert db.scalar(select(AuditEvent).where(AuditEvent.action == "delete")) is not None
