@@ -21,7 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--roll", type=float, default=0.0, help="camera roll in degrees")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: VIDEO.bbt/)")
     p.add_argument("--backend", default=None, help="pose backend (default: settings)")
-    p.add_argument("--workers", type=int, default=None, help="pose processes (0 = per core)")
+    p.add_argument("--workers", type=int, default=None, help="1 = no decode-ahead thread")
     p.set_defaults(func=run)
 
 
