@@ -72,6 +72,8 @@ class CalibrationParams:
         focal_px: focal length if known (pixels at the frame's size), for corners and marker.
         min_confidence: below this an automatic result is flagged for manual calibration.
         consensus_px: masks are filtered and voted at this long side (pixels).
+        agreement_full: a mask pixel on which this fraction of the kept frames agree gets full
+            weight in the box fit; at 50 % agreement it gets none.
     """
 
     segmenter: str = "wood_color"
@@ -83,6 +85,7 @@ class CalibrationParams:
     focal_px: float | None = None
     min_confidence: float = 0.5
     consensus_px: int = 480
+    agreement_full: float = 1.0
 
 
 Frames = Sequence[tuple[int, np.ndarray]]
@@ -177,6 +180,8 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
     Raises:
         CalibrationError: no box found consistently.
     """
+    import cv2
+
     from worker.pipeline.calibration.masks import ConsensusParams, consensus, create_segmenter
     from worker.pipeline.calibration.normals import create_point_map_source, estimate_pitch
 
@@ -193,7 +198,13 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
     con = consensus(masks, params.consensus or ConsensusParams())
     index, best_rgb = frames[con.best]
     source = create_point_map_source(params.point_map, **dict(params.point_map_options))
-    pm = source.point_map(best_rgb, _resize_mask(con.mask, (w, h)))
+    # How much the kept frames agree with the vote at each pixel: where a hand often hid the
+    # box the vote is a coin toss, and the fit should not lean on it.
+    kept_boxes = np.asarray(masks, np.uint8)[con.kept] > 0
+    agree = (kept_boxes == con.box).mean(axis=0)
+    weight = np.clip((agree - 0.5) / (params.agreement_full - 0.5), 0.0, 1.0).astype(np.float32)
+    weight = cv2.resize(weight, (w, h), interpolation=cv2.INTER_LINEAR)
+    pm = source.point_map(best_rgb, _resize_mask(con.mask, (w, h)), weight)
     roll = float(pm.details.get("roll_deg", 0.0))
     pitch = estimate_pitch(pm.points, pm.front, roll)
     keep_frac = float(con.kept.mean())

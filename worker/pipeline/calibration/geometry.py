@@ -369,10 +369,12 @@ class BoxFit:
     iou: float
 
 
-def _soft_iou(a: np.ndarray, b: np.ndarray) -> float:
-    inter = float(np.minimum(a, b).sum())
-    union = float(np.maximum(a, b).sum())
-    return inter / union if union > 0 else 0.0
+def _soft_iou(a: np.ndarray, b: np.ndarray, weight: np.ndarray | None = None) -> float:
+    inter, union = np.minimum(a, b), np.maximum(a, b)
+    if weight is not None:
+        inter, union = inter * weight, union * weight
+    total = float(union.sum())
+    return float(inter.sum()) / total if total > 0 else 0.0
 
 
 def _nelder_mead(
@@ -384,12 +386,16 @@ def _nelder_mead(
                              "initial_simplex": simplex})  # fmt: skip
 
 
-def fit_box(box_mask: np.ndarray, params: BoxFitParams | None = None) -> BoxFit:
+def fit_box(
+    box_mask: np.ndarray, params: BoxFitParams | None = None, weight: np.ndarray | None = None
+) -> BoxFit:
     """Fit the box model's silhouette to a binary box mask.
 
     Args:
         box_mask: (H, W) bool, the stabilised box mask (front + rest).
         params: fit settings.
+        weight: (H, W) trust in each mask pixel, [0, 1] (e.g. how much the frames agreed
+            there: a hand that often hid a corner leaves it uncertain); None = all 1.
 
     Returns:
         BoxFit with the pose at full image size.
@@ -412,6 +418,10 @@ def fit_box(box_mask: np.ndarray, params: BoxFitParams | None = None) -> BoxFit:
     roi = (max(int(txs.min()) - mx, 0), max(int(tys.min()) - my, 0),
            min(int(txs.max()) + mx + 1, ws), min(int(tys.max()) + my + 1, hs))  # fmt: skip
     target = target[roi[1] : roi[3], roi[0] : roi[2]]
+    wmap = None
+    if weight is not None:
+        wmap = cv2.resize(np.asarray(weight, np.float32), (ws, hs), interpolation=cv2.INTER_AREA)
+        wmap = wmap[roi[1] : roi[3], roi[0] : roi[2]]
     f0 = params.focal_px or (w / 2) / math.tan(math.radians(params.hfov_prior_deg) / 2)
     small_size = (ws, hs)
     sx, sy = ws / w, hs / h
@@ -429,7 +439,8 @@ def fit_box(box_mask: np.ndarray, params: BoxFitParams | None = None) -> BoxFit:
                         (pose.u + 0.5) * sx - 0.5, (pose.v + 0.5) * sy - 0.5, pose.focal_px * sx,
                         small_size)  # fmt: skip
         sil = render_silhouette(small, params.supersample, roi)
-        return 1.0 - _soft_iou(sil, target) + params.focal_prior_weight * float(x[6]) ** 2
+        fit = _soft_iou(sil, target, wmap)
+        return 1.0 - fit + params.focal_prior_weight * float(x[6]) ** 2
 
     # Start: centre of the mask's bounding box; distance from its width at the prior focal.
     x0, x1, y0, y1 = xs.min(), xs.max(), ys.min(), ys.max()
@@ -481,14 +492,17 @@ class BoxGeometryPointMap:
     def __init__(self, params: BoxFitParams | None = None) -> None:
         self.params = params or BoxFitParams()
 
-    def point_map(self, rgb: np.ndarray, mask: np.ndarray) -> PointMap:
+    def point_map(
+        self, rgb: np.ndarray, mask: np.ndarray, weight: np.ndarray | None = None
+    ) -> PointMap:
         """(H, W, 3) RGB, (H, W) 3-class mask -> PointMap of the fitted box.
 
         The front-face mask is the mask's own class 1 where it has one, else the fitted
-        model's front face within the box mask.
+        model's front face within the box mask. ``weight`` (H, W) in [0, 1] down-weights
+        uncertain mask pixels in the fit.
         """
         mask = np.asarray(mask)
-        fit = fit_box(mask > 0, self.params)
+        fit = fit_box(mask > 0, self.params, weight)
         h, w = mask.shape
         ys, xs = np.nonzero(mask > 0)
         pad = 4

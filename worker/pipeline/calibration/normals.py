@@ -49,8 +49,14 @@ class PointMapSource(Protocol):
 
     name: str
 
-    def point_map(self, rgb: np.ndarray, mask: np.ndarray) -> PointMap:
-        """(H, W, 3) uint8 RGB and (H, W) uint8 3-class mask -> PointMap."""
+    def point_map(
+        self, rgb: np.ndarray, mask: np.ndarray, weight: np.ndarray | None = None
+    ) -> PointMap:
+        """(H, W, 3) uint8 RGB and (H, W) uint8 3-class mask -> PointMap.
+
+        ``weight`` (H, W) in [0, 1], optional: how far each mask pixel can be trusted (the
+        frames' agreement there); a source may ignore it.
+        """
         ...
 
 

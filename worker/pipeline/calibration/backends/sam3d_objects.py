@@ -85,8 +85,10 @@ class Sam3dObjectsPointMap:
         self._inference = module.Inference(str(config_path), compile=False)
         log.info("SAM 3D Objects loaded from %s", config_path)
 
-    def point_map(self, rgb: np.ndarray, mask: np.ndarray) -> PointMap:
-        """(H, W, 3) RGB and (H, W) 3-class mask -> PointMap in OpenCV axes."""
+    def point_map(
+        self, rgb: np.ndarray, mask: np.ndarray, weight: np.ndarray | None = None
+    ) -> PointMap:
+        """(H, W, 3) RGB and (H, W) 3-class mask -> PointMap in OpenCV axes (weight unused)."""
         rgb, mask = np.asarray(rgb), np.asarray(mask)
         if rgb.shape[:2] != mask.shape:
             raise ValueError(f"mask {mask.shape} does not match the frame {rgb.shape[:2]}")
