@@ -92,3 +92,18 @@ def test_box_cut_by_the_frame_lowers_confidence() -> None:
     assert whole.details["box_cut_by_frame"] is False
     assert cut_cal.details["box_cut_by_frame"] is True
     assert cut_cal.confidence <= 0.5 * whole.confidence + 1e-9
+
+
+def test_fit_ignores_pixels_of_zero_weight() -> None:
+    scene = render_scene(0, PARAMS)  # pitch 28.7°
+    box = scene.mask > 0
+    ys, xs = np.nonzero(box)
+    notched = box.copy()
+    cx = int(xs.mean())
+    notched[: int(ys.min()) + (int(ys.max()) - int(ys.min())) // 2, cx - 40 : cx + 40] = False
+    weight = np.ones(box.shape, np.float32)
+    weight[notched != box] = 0.0  # where a hand hid the back rim in half the frames
+    truth = scene.camera.pitch_deg
+    plain = fit_box(notched).pose.pitch_deg - truth  # about -2.7°
+    weighted = fit_box(notched, weight=weight).pose.pitch_deg - truth  # about -0.7°
+    assert abs(weighted) < abs(plain) - 1.0
