@@ -20,7 +20,7 @@ import numpy as np
 
 from worker.pipeline import video
 from worker.pipeline.calibration import calibrate_video
-from worker.pipeline.calibration.scenes import SceneParams, _paint_arm, render_scene
+from worker.pipeline.calibration.scenes import SceneParams, paint_arm, render_scene
 from worker.pipeline.pose.base import create_estimator
 
 FPS = 22.0
@@ -31,11 +31,11 @@ def make_clip(path: Path, seconds: float, seed: int) -> tuple[float, float]:
     scene = render_scene(seed, SceneParams(size=(1920, 1080), occluders=False))
     base = scene.frames[0]
     rng = np.random.default_rng(seed)
-    out = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), FPS, (1920, 1080))
+    out = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), FPS, (1920, 1080))
     n = round(seconds * FPS)
     for k in range(n):
         img = base.copy()
-        _paint_arm(img, scene.corners_px, rng, phase=2 * np.pi * k / 44)
+        paint_arm(img, scene.corners_px, rng, phase=2 * np.pi * k / 44)
         out.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
     out.release()
     return scene.camera.pitch_deg, scene.camera.roll_deg

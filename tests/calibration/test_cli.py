@@ -26,14 +26,14 @@ def scene_files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     cv2.imwrite(str(png), cv2.cvtColor(scene.frames[0], cv2.COLOR_RGB2BGR))
     mp4 = d / "scene.mp4"
     w, h = PARAMS.size
-    out = cv2.VideoWriter(str(mp4), cv2.VideoWriter_fourcc(*"mp4v"), 2.0, (w, h))
+    out = cv2.VideoWriter(str(mp4), cv2.VideoWriter.fourcc(*"mp4v"), 2.0, (w, h))
     for f in scene.frames:
         out.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
     out.release()
     return {"png": png, "mp4": mp4, "scene": scene}
 
 
-def test_cli_auto_prints_json(scene_files, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_cli_auto_prints_json(scene_files, capsys) -> None:
     assert main(["calibrate", str(scene_files["png"])]) == 0
     out = json.loads(capsys.readouterr().out)
     scene = scene_files["scene"]
@@ -43,7 +43,7 @@ def test_cli_auto_prints_json(scene_files, capsys) -> None:  # type: ignore[no-u
     assert len(out["details"]["box_corners_px"]) == 4
 
 
-def test_cli_corners(scene_files, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_cli_corners(scene_files, capsys) -> None:
     scene = scene_files["scene"]
     text = ",".join(f"{v:.2f}" for v in scene.corners_px.ravel())
     assert (
@@ -55,7 +55,7 @@ def test_cli_corners(scene_files, capsys) -> None:  # type: ignore[no-untyped-de
     assert out["roll_deg"] == pytest.approx(scene.camera.roll_deg, abs=0.2)
 
 
-def test_cli_errors_are_one_line(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_cli_errors_are_one_line(tmp_path: Path, capsys) -> None:
     blank = tmp_path / "blank.png"
     cv2.imwrite(str(blank), np.full((200, 300, 3), 90, np.uint8))
     assert main(["calibrate", str(blank)]) == 2
@@ -70,7 +70,7 @@ def test_cli_errors_are_one_line(tmp_path: Path, capsys) -> None:  # type: ignor
     assert capsys.readouterr().err.count("\n") == 1
 
 
-def test_calibrate_video_on_sampled_frames(scene_files) -> None:  # type: ignore[no-untyped-def]
+def test_calibrate_video_on_sampled_frames(scene_files) -> None:
     cal = calibrate_video(scene_files["mp4"])
     scene = scene_files["scene"]
     assert cal.method == "auto" and cal.pitch_deg is not None
@@ -85,7 +85,7 @@ def test_sampling_is_bounded() -> None:
     assert len(sample_indices(2.0, SamplingParams())) == 10
 
 
-def test_analyze_falls_back_to_uncalibrated(scene_files, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_analyze_falls_back_to_uncalibrated(scene_files, tmp_path: Path, capsys) -> None:
     ok = resolve_calibration(argparse.Namespace(pitch=None, roll=0.0, video=scene_files["mp4"]))
     assert ok.method == "auto" and ok.pitch_deg is not None
     blank = tmp_path / "blank.png"
@@ -96,7 +96,7 @@ def test_analyze_falls_back_to_uncalibrated(scene_files, tmp_path: Path, capsys)
     assert (given.pitch_deg, given.method) == (12.0, "given")
 
 
-def test_corners_on_a_chosen_video_frame(scene_files, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_corners_on_a_chosen_video_frame(scene_files, capsys) -> None:
     scene = scene_files["scene"]
     text = ",".join(f"{v:.2f}" for v in scene.corners_px.ravel())
     args = ["calibrate", str(scene_files["mp4"]), "--method", "corners", "--corners", text,

@@ -55,7 +55,7 @@ def test_no_marker_raises() -> None:
 
 
 @pytest.mark.media
-def test_real_aruco_clip_recovers_the_table_plane(media_dir) -> None:  # type: ignore[no-untyped-def]
+def test_real_aruco_clip_recovers_the_table_plane(media_dir) -> None:
     path = media_dir / "seated_reach_grasp_cube_aruco.mp4"
     if not path.is_file():
         pytest.skip("seated_reach_grasp_cube_aruco.mp4 not in the media folder")

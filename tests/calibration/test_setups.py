@@ -46,7 +46,7 @@ def test_refusals(tmp_path: Path) -> None:
         calibrate_frames([(0, np.zeros((4, 4, 3), np.uint8))], "setup")
 
 
-def test_cli_save_then_reuse(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_cli_save_then_reuse(tmp_path: Path, capsys) -> None:
     scene = render_scene(31)
     png = tmp_path / "frame.png"
     cv2.imwrite(str(png), cv2.cvtColor(scene.frames[0], cv2.COLOR_RGB2BGR))

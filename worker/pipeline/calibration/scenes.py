@@ -252,7 +252,7 @@ def _paint_cubes(
     rgb[sel] = layer[sel]
 
 
-def _paint_arm(rgb: np.ndarray, box_px: np.ndarray, rng: np.random.Generator, phase: float) -> None:
+def paint_arm(rgb: np.ndarray, box_px: np.ndarray, rng: np.random.Generator, phase: float) -> None:
     """Paint a sleeve from the top of the image to a hand over the box (in place)."""
     h, w = rgb.shape[:2]
     (x0, y0), (x1, y1) = box_px.min(axis=0), box_px.max(axis=0)
@@ -306,7 +306,7 @@ def render_scene(
         img = base.copy()
         if params.occluders:
             for _ in range(arms):
-                _paint_arm(img, corners_px, rng, phase=2 * math.pi * k / max(n_frames, 1))
+                paint_arm(img, corners_px, rng, phase=2 * math.pi * k / max(n_frames, 1))
         noisy = img.astype(float) * gains + rng.normal(0, params.noise_sigma, img.shape)
         out = cv2.GaussianBlur(np.clip(noisy * vignette, 0, 255).astype(np.uint8), (3, 3), 0.7)
         if quality < 100:
