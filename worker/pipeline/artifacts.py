@@ -50,6 +50,7 @@ def write_keypoints(path: Path, pose: PoseSequence, angles: Angles) -> None:
         hand_camera=pose.hand_world,
         hand_image=pose.hand_image,
         hand_score=pose.hand_score,
+        notes=np.array(pose.notes, dtype=str),
         body_world=angles.world_body,
         hand_world=angles.world_hand,
         pitch_deg=angles.pitch_deg,
@@ -129,29 +130,14 @@ def write_analysis(result: Any, out_dir: str | Path, extra: dict[str, Any] | Non
     write_keypoints(out / KEYPOINTS_NPZ, result.pose, angles)
     overlays = render.save_overlays(out / "overlays", result.previews, result.pose, angles.valid)
     render.plot_angles(out / "angles.png", angles)
-    cal = result.calibration
     summary: dict[str, Any] = {
         "synthetic": False,
         "media": result.info.as_dict(),
         "hand": result.pose.hand,
         "backend": {"name": result.pose.backend, "version": result.backend_version},
         "versions": _versions(),
-        "calibration": {
-            "pitch_deg": cal.pitch_deg,
-            "roll_deg": cal.roll_deg,
-            "method": cal.method,
-            "confidence": cal.confidence,
-            "calibrated": angles.calibrated,
-            **cal.details,
-        },
-        "frames": {
-            "total": len(angles.valid),
-            "valid": int(angles.valid.sum()),
-            "valid_fraction": round(float(angles.valid.mean()), 4) if len(angles.valid) else 0.0,
-            "fps": float(1.0 / np.median(np.diff(angles.times_s)))
-            if len(angles.times_s) > 1
-            else None,
-        },
+        "calibration": _calibration_block(result.calibration, angles),
+        "frames": _frames_block(angles),
         "angles": angle_stats(angles),
         "overlays": [f"overlays/{n}" for n in overlays],
         "warnings": list(result.warnings),
@@ -159,6 +145,80 @@ def write_analysis(result: Any, out_dir: str | Path, extra: dict[str, Any] | Non
     }
     write_summary(out / SUMMARY_JSON, summary)
     return out
+
+
+def _calibration_block(cal: Any, angles: Angles) -> dict[str, Any]:
+    return {
+        "pitch_deg": cal.pitch_deg,
+        "roll_deg": cal.roll_deg,
+        "method": cal.method,
+        "confidence": cal.confidence,
+        "calibrated": angles.calibrated,
+        **cal.details,
+    }
+
+
+def _frames_block(angles: Angles) -> dict[str, Any]:
+    n = len(angles.valid)
+    return {
+        "total": n,
+        "valid": int(angles.valid.sum()),
+        "valid_fraction": round(float(angles.valid.mean()), 4) if n else 0.0,
+        "fps": float(1.0 / np.median(np.diff(angles.times_s))) if n > 1 else None,
+    }
+
+
+def read_pose(folder: str | Path) -> PoseSequence:
+    """The camera-frame poses stored in an analysis folder's keypoints.npz."""
+    folder = Path(folder)
+    summary = read_summary(folder)
+    with np.load(folder / KEYPOINTS_NPZ) as kp:
+        n = len(kp["times_s"])
+        return PoseSequence(
+            times_s=kp["times_s"],
+            body_world=kp["body_camera"],
+            body_image=kp["body_image"],
+            body_visibility=kp["body_visibility"],
+            hand_world=kp["hand_camera"],
+            hand_image=kp["hand_image"],
+            hand_score=kp["hand_score"],
+            notes=tuple(str(x) for x in kp["notes"]) if "notes" in kp else ("",) * n,
+            hand=summary["hand"],
+            backend=summary.get("backend", {}).get("name", "unknown"),
+            image_size=(int(summary["media"]["width"]), int(summary["media"]["height"])),
+        )
+
+
+def recalibrate(folder: str | Path, calibration: Any, params: Any = None) -> Angles:
+    """Apply a new calibration to an analysed recording without re-running pose.
+
+    Only the gravity alignment changes (so only the trunk angle and the world keypoints):
+    angles.csv, keypoints.npz, angles.png and summary.json's calibration, angle statistics and
+    warnings are rewritten; media facts, overlays and the frame masks stay as they were.
+
+    Args:
+        folder: an analysis folder written by ``write_analysis``.
+        calibration: ``analysis.Calibration`` (e.g. from clicked box corners).
+        params: ``kinematics.KinematicsParams``; defaults when None.
+    """
+    from worker.pipeline import render
+    from worker.pipeline.analysis import collect_warnings
+    from worker.pipeline.kinematics import compute_angles
+
+    folder = Path(folder)
+    pose = read_pose(folder)
+    angles = compute_angles(pose, calibration.pitch_deg, calibration.roll_deg, params)
+    write_angles_csv(folder / ANGLES_CSV, angles)
+    write_keypoints(folder / KEYPOINTS_NPZ, pose, angles)
+    render.plot_angles(folder / "angles.png", angles)
+    summary = read_summary(folder)
+    summary.pop("schema", None)
+    summary["calibration"] = _calibration_block(calibration, angles)
+    summary["frames"] = _frames_block(angles)
+    summary["angles"] = angle_stats(angles)
+    summary["warnings"] = collect_warnings(pose, angles, calibration)
+    write_summary(folder / SUMMARY_JSON, summary)
+    return angles
 
 
 def _versions() -> dict[str, str]:

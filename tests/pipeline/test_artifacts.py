@@ -1,0 +1,55 @@
+"""The analysis folder: written, read back, and re-calibrated without re-running pose."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from tests.skeletons import camera_sequence, random_angles
+from worker.pipeline import artifacts
+from worker.pipeline.analysis import Analysis, Calibration, collect_warnings
+from worker.pipeline.kinematics import ANGLE_NAMES, compute_angles
+from worker.pipeline.video import MediaInfo
+
+TRUNK = ANGLE_NAMES.index("trunk")
+
+
+def write_synthetic(folder: Path, pitch: float) -> Analysis:
+    rng = np.random.default_rng(5)
+    truth = [dict(random_angles(rng), trunk=0.0) for _ in range(30)]
+    pose = camera_sequence(truth, pitch_deg=pitch)
+    angles = compute_angles(pose, None)
+    info = MediaInfo("mp4", "h264", 1920, 1080, 30.0, 30 / 22, 0, 1)
+    result = Analysis(info, pose, angles, Calibration(None), [], collect_warnings(
+        pose, angles, Calibration(None)), "synthetic 0")  # fmt: skip
+    artifacts.write_analysis(result, folder, extra={"synthetic": True})
+    return result
+
+
+def test_round_trip(tmp_path: Path) -> None:
+    result = write_synthetic(tmp_path, pitch=30.0)
+    table = artifacts.read_angles(tmp_path)
+    np.testing.assert_allclose(table.values, result.angles.values, atol=1e-3)
+    np.testing.assert_array_equal(table.valid, result.angles.valid)
+    pose = artifacts.read_pose(tmp_path)
+    np.testing.assert_allclose(pose.hand_world, result.pose.hand_world)
+    assert pose.hand == "right" and pose.image_size == (1920, 1080)
+    assert artifacts.read_summary(tmp_path)["synthetic"] is True
+
+
+def test_recalibrate_fixes_the_trunk_and_only_the_trunk(tmp_path: Path) -> None:
+    before = write_synthetic(tmp_path, pitch=30.0).angles
+    assert np.allclose(before.values[:, TRUNK], 30.0)  # camera tilt read as a lean
+    cal = Calibration(pitch_deg=30.0, roll_deg=0.0, method="corners", confidence=0.9)
+    after = artifacts.recalibrate(tmp_path, cal)
+    np.testing.assert_allclose(after.values[:, TRUNK], 0.0, atol=1e-6)
+    np.testing.assert_allclose(after.values[:, :TRUNK], before.values[:, :TRUNK], atol=1e-9)
+    table = artifacts.read_angles(tmp_path)
+    np.testing.assert_allclose(table.values[:, TRUNK], 0.0, atol=1e-3)
+    summary = artifacts.read_summary(tmp_path)
+    assert summary["calibration"]["method"] == "corners"
+    assert summary["calibration"]["calibrated"] is True
+    assert summary["angles"]["trunk"]["median"] == 0.0
+    assert not any("Uncalibrated" in w for w in summary["warnings"])
+    assert summary["synthetic"] is True  # everything else is kept
