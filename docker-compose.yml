@@ -10,7 +10,6 @@ x-bbt-env: &bbt-env
   BBT_BROKER_URL: redis://redis:6379/0
   BBT_VAR_DIR: /data/var
   BBT_MEDIA_DIR: /data/media          # shared by web and workers (or S3-compatible storage)
-  BBT_POSE_WORKERS: "2"               # pose processes per job
   BBT_MAX_UPLOAD_MB: "1024"
   BBT_COOKIE_SECURE: ${BBT_COOKIE_SECURE:-false}   # true behind HTTPS
 
@@ -57,7 +56,7 @@ services:
 
   worker:
     <<: *bbt-image
-    # threads pool: a prefork child may not start the pose stage's processes (see worker/celery_app.py)
+    # one job at a time: a job's pose stage already uses two cores (see worker/celery_app.py)
     command: ["celery", "-A", "worker.celery_app", "worker", "--pool", "threads",
               "--concurrency", "1", "-Q", "default", "--loglevel", "INFO"]
     environment: *bbt-env

@@ -25,7 +25,7 @@ class Settings(BaseSettings):
     max_video_seconds: float = 300.0
     min_video_seconds: float = 3.0
     pose_backend: str = "mediapipe"
-    pose_workers: int = 0  # 0 = one per CPU core
+    pose_workers: int = 0  # 1 = decode in the models' thread (no decode-ahead; for debugging)
     var_dir: Path = Path("var")
 
     # Web

@@ -5,9 +5,9 @@ Queues are explicit (``default`` for CPU work, ``gpu`` for heavy model backends)
 ``acks_late`` + ``task_reject_on_worker_lost`` + idempotent tasks: a worker killed mid-job
 leaves the message unacknowledged and the job runs again, from the start, elsewhere.
 
-Pool: run workers with ``--pool threads`` (``bbt serve`` and docker-compose do). A prefork child
-is daemonic and may not start the pose stage's process pool (it then falls back to one
-process); a threads worker can, and ``BBT_POSE_WORKERS`` sets how many pose processes a job uses.
+Pool: workers run with ``--pool threads --concurrency 1`` (``bbt serve`` and docker-compose do):
+one job at a time per worker, since one job's pose stage already keeps two cores busy (a decode
+thread, and MediaPipe Pose and Hands in parallel threads). Scale with more worker processes.
 """
 
 from __future__ import annotations
