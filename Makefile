@@ -24,5 +24,8 @@ lint: install-test
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy app worker
 
-bench: install-test
+bench: install-test services
 	$(PY) bench/bench_analyze.py
+	$(PY) bench/bench_calibration.py
+	$(PY) bench/bench_reference.py
+	$(PY) bench/bench_web.py
