@@ -1,7 +1,8 @@
 """``bbt serve [--host H] [--port P] [--no-worker]``: migrate, first admin, worker + uvicorn.
 
 On the embedded default (no BBT_BROKER_URL) one Celery worker process is started beside the web
-server with ``--pool threads --concurrency 1`` (one job keeps two cores busy). With a real broker, run workers yourself (``celery -A worker.celery_app worker``)
+server with ``--pool threads --concurrency 1`` (one job keeps two cores busy). With a real
+broker, run workers yourself (``celery -A worker.celery_app worker``)
 or keep the one started here.
 """
 
