@@ -10,7 +10,7 @@ from starlette.middleware.sessions import SessionMiddleware
 from app.assets import ensure_plotly
 from app.config import Settings, get_settings
 from app.deps import LoginRequiredError
-from app.routes import admin, auth, health, patients, recordings, reports
+from app.routes import admin, auth, calibration, health, patients, recordings, reports
 from app.templating import STATIC_DIR, render
 from app.timing import ServerTimingMiddleware
 
@@ -36,7 +36,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.add_middleware(ServerTimingMiddleware)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
-    for module in (health, auth, patients, recordings, reports, admin):
+    for module in (health, auth, patients, recordings, calibration, reports, admin):
         app.include_router(module.router)
 
     @app.exception_handler(LoginRequiredError)

@@ -162,6 +162,9 @@ class Recording(Base):
     task_id: Mapped[str | None] = mapped_column(String(64))
     synthetic: Mapped[bool] = mapped_column(default=False)
     uploaded_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    camera_setup_id: Mapped[int | None] = mapped_column(
+        ForeignKey("camera_setups.id", ondelete="SET NULL")
+    )
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[dt.datetime] = mapped_column(default=utcnow, onupdate=utcnow)
     started_at: Mapped[dt.datetime | None]
@@ -169,6 +172,7 @@ class Recording(Base):
 
     visit: Mapped[Visit | None] = relationship(back_populates="recordings")
     healthy_subject: Mapped[HealthySubject | None] = relationship(back_populates="recordings")
+    camera_setup: Mapped[CameraSetup | None] = relationship()
     calibration: Mapped[Calibration | None] = relationship(
         back_populates="recording", cascade="all, delete-orphan", uselist=False
     )
@@ -201,6 +205,25 @@ class Calibration(Base):
     confidence: Mapped[float | None]
     details: Mapped[dict[str, Any] | None]
     recording: Mapped[Recording] = relationship(back_populates="calibration")
+
+
+class CameraSetup(Base):
+    """A named camera placement: one calibration reused for later recordings (method "setup")."""
+
+    __tablename__ = "camera_setups"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(100), unique=True)
+    pitch_deg: Mapped[float]
+    roll_deg: Mapped[float]
+    method: Mapped[str] = mapped_column(String(32))  # how it was measured
+    confidence: Mapped[float]
+    image_width: Mapped[int | None]
+    image_height: Mapped[int | None]
+    focal_px: Mapped[float | None]
+    source: Mapped[str | None] = mapped_column(String(200))  # e.g. "recording #12"
+    created_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    created_by: Mapped[User | None] = relationship()
 
 
 class AngleSeries(Base):

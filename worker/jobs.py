@@ -26,6 +26,7 @@ from app.db import session_scope
 from app.models import (
     AngleSeries,
     Calibration,
+    CameraSetup,
     Recording,
     ReferenceMember,
     ReferenceSet,
@@ -87,19 +88,97 @@ def _analysis_params() -> Any:
     )
 
 
-def calibrate(path: Path, info: Any) -> Any:
-    """The calibration stage: the automatic method when it exists, else uncalibrated."""
+def calibrate(path: Path, info: Any, setup: Any = None) -> Any:
+    """The calibration stage: a saved camera setup when given, else the automatic method.
+
+    ``setup`` is a ``calibration.setups.CameraSetup``; a setup that does not fit this recording
+    (another frame shape) falls back to the automatic method. Any failure means uncalibrated.
+    """
     from worker.pipeline.analysis import Calibration as Cal
 
     try:
         from worker.pipeline.calibration import calibrate_video
     except ImportError:
         return Cal(pitch_deg=None)
+    if setup is not None:
+        try:
+            return with_horizon(calibrate_video(path, info, "setup", setup=setup), setup)
+        except Exception as exc:
+            log.warning("camera setup not applicable (%s); calibrating automatically",
+                        type(exc).__name__)  # fmt: skip
     try:
         return calibrate_video(path, info, "auto")
     except Exception as exc:  # calibration failing must not lose the recording
         log.warning("calibration failed (%s); continuing uncalibrated", type(exc).__name__)
         return Cal(pitch_deg=None)
+
+
+DEFAULT_HFOV_DEG = 65.0  # the corners method's prior when nothing else is known
+
+
+def with_horizon(cal: Any, setup: Any) -> Any:
+    """A setup's calibration plus the horizon line in image pixels, for the page's overlay."""
+    import math
+    from dataclasses import replace
+
+    from worker.pipeline.calibration import horizon_line
+
+    size = cal.details.get("image_size")
+    if cal.pitch_deg is None or not size:
+        return cal
+    w, h = int(size[0]), int(size[1])
+    focal = (w / 2) / math.tan(math.radians(DEFAULT_HFOV_DEG) / 2)
+    if setup.focal_px and setup.image_size:
+        focal = float(setup.focal_px) * w / float(setup.image_size[0])
+    details = {**cal.details, "image_size": [w, h], "focal_px": round(focal, 1),
+               "horizon_px": horizon_line(cal.pitch_deg, cal.roll_deg, focal, (w, h))}  # fmt: skip
+    return replace(cal, details=details)
+
+
+def camera_setup_of(row: CameraSetup | None) -> Any:
+    """The pipeline's ``CameraSetup`` for a stored row (None for None)."""
+    if row is None:
+        return None
+    from worker.pipeline.calibration.setups import CameraSetup as PipelineSetup
+
+    size = (row.image_width, row.image_height) if row.image_width and row.image_height else None
+    return PipelineSetup(
+        name=row.name,
+        pitch_deg=row.pitch_deg,
+        roll_deg=row.roll_deg,
+        method=row.method,
+        confidence=row.confidence,
+        image_size=size,
+        focal_px=row.focal_px,
+        source=row.source or "",
+        created=row.created_at.isoformat(timespec="seconds") if row.created_at else "",
+    )
+
+
+CALIBRATION_FRAME = "calibration_frame.jpg"
+
+
+def calibration_frame(path: Path, info: Any, cal: Any) -> np.ndarray | None:
+    """The frame (H, W, 3) RGB the calibration looked at (its best frame; else the first)."""
+    from worker.pipeline.calibration import read_frame
+
+    index = int(cal.details.get("best_frame", 0) or 0)
+    try:
+        return read_frame(path, info, index)[0][1]
+    except Exception as exc:
+        log.warning("calibration frame %d unreadable (%s)", index, type(exc).__name__)
+        return None
+
+
+def write_calibration_frame(rgb: np.ndarray, folder: Path) -> Path:
+    """Save the calibration frame as a JPEG at its own size (clicked corners are in its pixels)."""
+    import cv2
+
+    out = folder / CALIBRATION_FRAME
+    tmp = out.with_suffix(".tmp.jpg")
+    cv2.imwrite(str(tmp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90])
+    os.replace(tmp, out)
+    return out
 
 
 def _fail(recording_id: int, code: str, reason: str) -> None:
@@ -131,6 +210,7 @@ def run_analysis(recording_id: int) -> str:
         rec.started_at = utcnow()
         video_path = settings.media_root / (rec.video_path or "")
         hand: Any = rec.hand
+        setup = camera_setup_of(rec.camera_setup)
         s.commit()
     log.info("recording %s: start", recording_id)
     writer = ProgressWriter(recording_id)
@@ -139,11 +219,14 @@ def run_analysis(recording_id: int) -> str:
     try:
         params = _analysis_params()
         info = video.probe(video_path, params.video)
-        cal = calibrate(video_path, info)
+        cal = calibrate(video_path, info, setup)
+        frame = calibration_frame(video_path, info, cal)
         writer("pose", "pose 0 %", STAGE_START["pose"], force=True)
         result = analysis.analyze(video_path, hand, params, cal, writer.pipeline_callback())
         shutil.rmtree(work_dir, ignore_errors=True)
         artifacts.write_analysis(result, work_dir)
+        if frame is not None:
+            write_calibration_frame(frame, work_dir)
         if final_dir.exists():
             shutil.rmtree(final_dir)
         os.replace(work_dir, final_dir)
@@ -177,50 +260,56 @@ def run_analysis(recording_id: int) -> str:
 
 def store_analysis(recording_id: int, folder: Path) -> None:
     """Replace the recording's Calibration and AngleSeries rows from an analysis folder."""
-    from worker.pipeline import artifacts
-
-    summary = artifacts.read_summary(folder)
-    settings = get_settings()
     with session_scope() as s:
         rec = s.get(Recording, recording_id)
         if rec is None:
             return
-        cal = summary.get("calibration", {})
-        frames = summary.get("frames", {})
-        backend = summary.get("backend", {})
-        details = {k: v for k, v in cal.items() if k not in ("pitch_deg", "roll_deg", "method")}
-        if rec.calibration is None:
-            rec.calibration = Calibration(method=str(cal.get("method", "uncalibrated")))
-        rec.calibration.method = str(cal.get("method", "uncalibrated"))
-        rec.calibration.pitch_deg = cal.get("pitch_deg")
-        rec.calibration.roll_deg = cal.get("roll_deg")
-        rec.calibration.confidence = cal.get("confidence")
-        rec.calibration.details = details
-        try:
-            rel = str(folder.resolve().relative_to(settings.media_root))
-        except ValueError:
-            rel = str(folder.resolve())
-        values = {
-            "artifact_dir": rel,
-            "frames_total": int(frames.get("total", 0)),
-            "frames_valid": int(frames.get("valid", 0)),
-            "valid_fraction": float(frames.get("valid_fraction", 0.0)),
-            "fps": frames.get("fps"),
-            "backend": backend.get("name"),
-            "backend_version": backend.get("version"),
-            "pipeline_version": summary.get("versions", {}).get("bbt-vision"),
-            "warnings": {"items": list(summary.get("warnings", []))},
-            "stats": summary.get("angles"),
-        }
-        if rec.angle_series is None:
-            rec.angle_series = AngleSeries(**values)
-        else:
-            for k, v in values.items():
-                setattr(rec.angle_series, k, v)
-        rec.artifact_dir = rel
-        if summary.get("media") and not rec.media:
-            rec.media = summary["media"]
+        apply_summary(s, recording=rec, folder=folder)
         s.commit()
+
+
+def apply_summary(session: Any, *, recording: Recording, folder: Path) -> None:
+    """Copy an analysis folder's summary into the recording's rows (the caller commits)."""
+    from worker.pipeline import artifacts
+
+    summary = artifacts.read_summary(folder)
+    settings = get_settings()
+    rec = recording
+    cal = summary.get("calibration", {})
+    frames = summary.get("frames", {})
+    backend = summary.get("backend", {})
+    details = {k: v for k, v in cal.items() if k not in ("pitch_deg", "roll_deg", "method")}
+    if rec.calibration is None:
+        rec.calibration = Calibration(method=str(cal.get("method", "uncalibrated")))
+    rec.calibration.method = str(cal.get("method", "uncalibrated"))
+    rec.calibration.pitch_deg = cal.get("pitch_deg")
+    rec.calibration.roll_deg = cal.get("roll_deg")
+    rec.calibration.confidence = cal.get("confidence")
+    rec.calibration.details = details
+    try:
+        rel = str(folder.resolve().relative_to(settings.media_root))
+    except ValueError:
+        rel = str(folder.resolve())
+    values = {
+        "artifact_dir": rel,
+        "frames_total": int(frames.get("total", 0)),
+        "frames_valid": int(frames.get("valid", 0)),
+        "valid_fraction": float(frames.get("valid_fraction", 0.0)),
+        "fps": frames.get("fps"),
+        "backend": backend.get("name"),
+        "backend_version": backend.get("version"),
+        "pipeline_version": summary.get("versions", {}).get("bbt-vision"),
+        "warnings": {"items": list(summary.get("warnings", []))},
+        "stats": summary.get("angles"),
+    }
+    if rec.angle_series is None:
+        rec.angle_series = AngleSeries(**values)
+    else:
+        for k, v in values.items():
+            setattr(rec.angle_series, k, v)
+    rec.artifact_dir = rel
+    if summary.get("media") and not rec.media:
+        rec.media = summary["media"]
 
 
 def active_reference_id() -> int | None:

@@ -9,7 +9,7 @@ from fastapi.responses import RedirectResponse, Response
 
 from app.deps import CsrfDep, CurrentUser, SessionDep
 from app.models import Patient, Visit
-from app.services import audit, patients
+from app.services import audit, calibration, patients
 from app.services.patients import FormError
 from app.templating import flash, render
 
@@ -136,7 +136,10 @@ def visit_page(request: Request, session: SessionDep, user: CurrentUser, visit_i
     v = get_visit(session, visit_id)
     audit.record(session, user=user, action="view", object_type="visit", object_id=v.id)
     session.commit()
-    return render(request, "visit.html", {"visit": v, "patient": v.patient})
+    setups = calibration.list_camera_setups(session)
+    return render(
+        request, "visit.html", {"visit": v, "patient": v.patient, "camera_setups": setups}
+    )
 
 
 @router.post("/visits/{visit_id}")

@@ -15,7 +15,7 @@ from starlette.requests import ClientDisconnect
 from app.config import Settings
 from app.deps import CsrfDep, CurrentUser, SessionDep, SettingsDep
 from app.models import HealthySubject, Recording, Status, User, Visit
-from app.services import audit, jobs, recordings, results
+from app.services import audit, calibration, jobs, recordings, results
 from app.services.recordings import UploadError
 from app.templating import flash, render
 
@@ -54,6 +54,7 @@ async def receive_upload(
             side=qp.get("side", ""),
             block_count=qp.get("block_count", ""),
             filename=qp.get("filename", ""),
+            camera_setup=qp.get("camera_setup", ""),
         )
         length = request.headers.get("content-length")
         stored = await recordings.stream_to_disk(
@@ -100,12 +101,14 @@ async def upload_to_visit(
 
 @router.get("/recordings/{recording_id}")
 def recording_page(
-    request: Request, session: SessionDep, user: CurrentUser, recording_id: int
-) -> Response:
+    request: Request, session: SessionDep, settings: SettingsDep, user: CurrentUser,
+    recording_id: int,
+) -> Response:  # fmt: skip
     rec = get_recording(session, recording_id, user)
     audit.record(session, user=user, action="view", object_type="recording", object_id=rec.id)
     session.commit()
     ctx = results.recording_context(session, recording=rec)
+    ctx["cal"] = calibration.calibration_view(recording=rec, settings=settings)
     return render(request, "recording.html", ctx)
 
 

@@ -36,6 +36,15 @@ def enqueue_rescore(*, reference_set_id: int) -> None:
     rescore_reference.apply_async(args=(reference_set_id,), queue=get_settings().queue("default"))
 
 
+def enqueue_scoring(*, recording_id: int, reference_set_id: int) -> None:
+    """Score one recording (row committed) against one reference version in the background."""
+    from worker.tasks import score_recording
+
+    score_recording.apply_async(
+        args=(recording_id, reference_set_id), queue=get_settings().queue("default")
+    )
+
+
 def broker_state() -> dict[str, Any]:
     from worker.celery_app import celery_app
 

@@ -19,7 +19,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.config import Settings
-from app.models import SIDES, HealthySubject, Recording, Status, User, Visit, utcnow
+from app.models import SIDES, CameraSetup, HealthySubject, Recording, Status, User, Visit, utcnow
 
 log = logging.getLogger(__name__)
 VIDEO_EXTENSIONS = (".mp4", ".mov", ".m4v", ".webm", ".mkv", ".avi")
@@ -41,6 +41,7 @@ class UploadMeta:
     side: str | None
     block_count: int | None
     filename: str
+    camera_setup_id: int | None = None
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,9 @@ class StoredFile:
     size: int
 
 
-def parse_meta(*, hand: str, side: str, block_count: str, filename: str) -> UploadMeta:
+def parse_meta(
+    *, hand: str, side: str, block_count: str, filename: str, camera_setup: str = ""
+) -> UploadMeta:
     if hand not in ("left", "right"):
         raise UploadError("Choose the hand tested (left or right).")
     if side and side not in SIDES:
@@ -63,8 +66,15 @@ def parse_meta(*, hand: str, side: str, block_count: str, filename: str) -> Uplo
             raise UploadError("The block count must be a whole number.") from None
         if not 0 <= count <= 150:
             raise UploadError("The block count must be between 0 and 150.")
+    setup_id: int | None = None
+    if camera_setup.strip():
+        if not camera_setup.strip().isdigit():
+            raise UploadError("Choose a camera setup from the list.")
+        setup_id = int(camera_setup)
     ext = Path(filename or "").suffix.lower()
-    return UploadMeta(hand, side or None, count, ext if ext in VIDEO_EXTENSIONS else ".mp4")
+    return UploadMeta(
+        hand, side or None, count, ext if ext in VIDEO_EXTENSIONS else ".mp4", setup_id
+    )
 
 
 async def stream_to_disk(
@@ -133,6 +143,11 @@ def create_recording(
     The part file is always gone afterwards: moved into storage or deleted.
     """
     try:
+        if (
+            meta.camera_setup_id is not None
+            and session.get(CameraSetup, meta.camera_setup_id) is None
+        ):
+            raise UploadError("The chosen camera setup no longer exists; choose another.")
         dup = find_duplicate(session, sha256=stored.sha256)
         if dup is not None:
             raise UploadError(
@@ -156,6 +171,7 @@ def create_recording(
         media=media,
         status=Status.queued.value,
         uploaded_by_id=user.id,
+        camera_setup_id=meta.camera_setup_id,
     )
     session.add(rec)
     session.flush()

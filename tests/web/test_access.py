@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from app.routes import admin, auth, health, patients, recordings, reports
+from app.routes import admin, auth, calibration, health, patients, recordings, reports
 
 from .conftest import csrf
 
@@ -39,6 +39,10 @@ MATRIX = [
     ("POST", "/recordings/{recording_id}/delete", LOGIN),
     ("GET", "/recordings/{recording_id}/files/{name}", LOGIN),
     ("GET", "/recordings/{recording_id}/overlays/{name}", LOGIN),
+    ("GET", "/recordings/{recording_id}/calibration/frame.jpg", LOGIN),
+    ("POST", "/recordings/{recording_id}/calibration", LOGIN),
+    ("POST", "/recordings/{recording_id}/camera-setup", LOGIN),
+    ("GET", "/camera-setups", LOGIN),
     ("GET", "/admin/users", ADMIN),
     ("POST", "/admin/users", ADMIN),
     ("POST", "/admin/users/{user_id}/active", ADMIN),
@@ -58,7 +62,7 @@ ROLES = ("anonymous", "therapist", "admin")
 
 def test_every_route_is_in_the_matrix() -> None:
     declared = set()
-    for module in (admin, auth, health, patients, recordings, reports):
+    for module in (admin, auth, calibration, health, patients, recordings, reports):
         for route in module.router.routes:
             for method in getattr(route, "methods", set()) - {"HEAD"}:
                 declared.add((method, route.path))  # type: ignore[attr-defined]
@@ -106,6 +110,7 @@ def test_access(
     monkeypatch.setattr(jobs, "enqueue_analysis", lambda *a, **k: "t")
     monkeypatch.setattr(jobs, "enqueue_reference_build", lambda **k: None)
     monkeypatch.setattr(jobs, "enqueue_rescore", lambda **k: None)
+    monkeypatch.setattr(jobs, "enqueue_scoring", lambda **k: None)
     token = auth.login(role) if role != "anonymous" else csrf(client)
     url = path.format(**world)
     if method == "GET":

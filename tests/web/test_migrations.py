@@ -38,6 +38,14 @@ def _tables(url: str) -> set[str]:
         engine.dispose()
 
 
+def _columns(url: str, table: str) -> set[str]:
+    engine = make_engine(url)
+    try:
+        return {c["name"] for c in inspect(engine).get_columns(table)}
+    finally:
+        engine.dispose()
+
+
 def test_upgrade_from_empty_matches_models(empty_schema: str) -> None:
     assert _tables(empty_schema) == set()
     migrate.upgrade(empty_schema)
@@ -47,7 +55,7 @@ def test_upgrade_from_empty_matches_models(empty_schema: str) -> None:
         version = conn.exec_driver_sql("SELECT version_num FROM alembic_version").scalar()
     engine.dispose()
     assert diff == []
-    assert version == "0002"
+    assert version == "0003"
     assert {t.name for t in Base.metadata.sorted_tables} <= _tables(empty_schema)
 
 
@@ -55,10 +63,15 @@ def test_downgrade_one_step_and_back(empty_schema: str) -> None:
     migrate.upgrade(empty_schema)
     migrate.downgrade(empty_schema, "-1")
     tables = _tables(empty_schema)
+    assert "camera_setups" not in tables and "scores" in tables
+    assert "camera_setup_id" not in _columns(empty_schema, "recordings")
+    migrate.downgrade(empty_schema, "-1")
+    tables = _tables(empty_schema)
     assert {"reference_sets", "reference_members", "scores"}.isdisjoint(tables)
     assert {"users", "patients", "visits", "recordings", "audit_events"} <= tables
     migrate.upgrade(empty_schema)
-    assert "scores" in _tables(empty_schema)
+    assert {"scores", "camera_setups"} <= _tables(empty_schema)
+    assert "camera_setup_id" in _columns(empty_schema, "recordings")
     migrate.downgrade(empty_schema, "base")
     assert _tables(empty_schema) <= {"alembic_version"}
 
@@ -67,3 +80,8 @@ def test_sqlite_upgrade(tmp_path) -> None:  # type: ignore[no-untyped-def]
     url = f"sqlite:///{tmp_path / 'x.sqlite3'}"
     migrate.upgrade(url)
     assert {t.name for t in Base.metadata.sorted_tables} <= _tables(url)
+    migrate.downgrade(url, "-1")
+    assert "camera_setups" not in _tables(url)
+    assert "camera_setup_id" not in _columns(url, "recordings")
+    migrate.upgrade(url)
+    assert "camera_setup_id" in _columns(url, "recordings")

@@ -1,0 +1,95 @@
+"""Calibration: the frame behind the overlay, manual corners, saved camera setups."""
+
+from __future__ import annotations
+
+import logging
+from functools import partial
+
+from fastapi import APIRouter, HTTPException, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import FileResponse, RedirectResponse, Response
+
+from app.deps import CsrfDep, CurrentUser, SessionDep, SettingsDep
+from app.routes.recordings import get_recording
+from app.services import audit, calibration, jobs
+from app.services.calibration import CalibrationFormError
+from app.templating import flash, render
+
+log = logging.getLogger(__name__)
+router = APIRouter(dependencies=[CsrfDep])
+
+
+async def _field(request: Request, name: str) -> str:
+    value = (await request.form()).get(name)
+    return value if isinstance(value, str) else ""
+
+
+@router.get("/recordings/{recording_id}/calibration/frame.jpg")
+def calibration_frame(
+    session: SessionDep, settings: SettingsDep, user: CurrentUser, recording_id: int
+) -> Response:
+    rec = get_recording(session, recording_id, user)
+    path = calibration.frame_path(rec, settings)
+    if path is None:
+        raise HTTPException(404, "This recording has no calibration frame.")
+    return FileResponse(path, media_type="image/jpeg", headers={"Cache-Control": "no-cache"})
+
+
+@router.post("/recordings/{recording_id}/calibration")
+async def calibrate_by_hand(
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    user: CurrentUser,
+    recording_id: int,
+) -> Response:
+    """Four clicked top-rim corners -> pitch/roll, angles recalibrated, score re-queued."""
+    rec = get_recording(session, recording_id, user)
+    back = RedirectResponse(f"/recordings/{rec.id}#calibration", status_code=303)
+    text = await _field(request, "corners")
+    try:
+        corners = calibration.parse_corners(text)
+        cal = await run_in_threadpool(
+            partial(calibration.apply_manual_calibration, session, recording=rec,
+                    corners=corners, settings=settings)
+        )  # fmt: skip
+    except CalibrationFormError as exc:
+        session.rollback()
+        flash(request, f"Manual calibration not applied: {exc.message}", "error")
+        return back
+    audit.record(session, user=user, action="calibrate", object_type="recording",
+                 object_id=rec.id, detail="corners")  # fmt: skip
+    ref_id = calibration.rescore_target(session, recording=rec)
+    session.commit()  # the new calibration and angles exist before the scoring job does
+    message = f"Calibrated by hand: pitch {cal.pitch_deg:.1f}°, roll {cal.roll_deg or 0.0:.1f}°."
+    if ref_id is not None:
+        jobs.enqueue_scoring(recording_id=rec.id, reference_set_id=ref_id)
+        message += " The score is being recomputed against the active reference."
+    log.info("recording %s calibrated by hand", rec.id)
+    flash(request, message)
+    return back
+
+
+@router.post("/recordings/{recording_id}/camera-setup")
+async def save_camera_setup(
+    request: Request, session: SessionDep, user: CurrentUser, recording_id: int
+) -> Response:
+    rec = get_recording(session, recording_id, user)
+    name = await _field(request, "name")
+    try:
+        setup = calibration.save_camera_setup(session, recording=rec, name=name, user=user)
+    except CalibrationFormError as exc:
+        session.rollback()
+        flash(request, exc.message, "error")
+        return RedirectResponse(f"/recordings/{rec.id}#calibration", status_code=303)
+    audit.record(session, user=user, action="create", object_type="camera_setup",
+                 object_id=setup.id, detail=f"from recording {rec.id}")  # fmt: skip
+    session.commit()
+    flash(request, f"Saved as camera setup “{setup.name}”; choose it when uploading.")
+    return RedirectResponse(f"/recordings/{rec.id}#calibration", status_code=303)
+
+
+@router.get("/camera-setups")
+def camera_setup_list(request: Request, session: SessionDep, user: CurrentUser) -> Response:
+    rows = calibration.list_camera_setups(session)
+    return render(request, "camera_setups.html", {"setups": rows})

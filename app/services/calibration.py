@@ -1,0 +1,292 @@
+"""Calibration on the recording page: the overlay, manual corners, saved camera setups.
+
+The job stores the frame the calibration looked at as ``calibration_frame.jpg`` in the
+recording's analysis folder, at the frame's own size, so the box outline and horizon in
+``Calibration.details`` (image pixels) and the corners a therapist clicks share its pixels.
+A manual calibration is computed with the library's ``corners`` method and applied with
+``artifacts.recalibrate`` (pose is not re-run) on a copy of the folder that is swapped in only
+when it is complete, so a refused or failed calibration changes nothing.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+import secrets
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.config import Settings
+from app.models import Calibration, CameraSetup, Recording, Status, User
+
+log = logging.getLogger(__name__)
+CALIBRATION_FRAME = "calibration_frame.jpg"  # worker.jobs.CALIBRATION_FRAME
+AUTOMATIC = ("auto", "marker")  # methods whose result a therapist should check
+
+
+class CalibrationFormError(ValueError):
+    """A manual calibration or camera setup refused, with the reason for the page."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.message = message
+
+
+def low_confidence_threshold() -> float:
+    """Below this an automatic result asks for manual calibration (the library's default)."""
+    from worker.pipeline.calibration import CalibrationParams
+
+    return float(CalibrationParams().min_confidence)
+
+
+def analysis_folder(recording: Recording, settings: Settings) -> Path | None:
+    if not recording.artifact_dir:
+        return None
+    p = Path(recording.artifact_dir)
+    return p if p.is_absolute() else settings.media_root / p
+
+
+def frame_path(recording: Recording, settings: Settings) -> Path | None:
+    """The stored calibration frame, or None when the recording has none."""
+    folder = analysis_folder(recording, settings)
+    path = folder / CALIBRATION_FRAME if folder else None
+    return path if path is not None and path.is_file() else None
+
+
+@dataclass(frozen=True)
+class CalibrationView:
+    """What the recording page shows about the calibration."""
+
+    method: str
+    pitch_deg: float | None
+    roll_deg: float | None
+    confidence: float | None
+    needs_manual: bool
+    banner: str | None
+    has_frame: bool
+    image_size: tuple[int, int] | None
+    box_points: str  # SVG polygon points "x,y x,y ..." in image pixels, "" when none
+    horizon: tuple[float, float, float, float] | None  # x1, y1, x2, y2 in image pixels
+    can_calibrate: bool
+    setup_name: str | None
+
+
+def _size(details: dict[str, Any], media: dict[str, Any] | None) -> tuple[int, int] | None:
+    size = details.get("image_size")
+    if size and len(size) == 2:
+        return int(size[0]), int(size[1])
+    if media and media.get("width") and media.get("height"):
+        return int(media["width"]), int(media["height"])
+    return None
+
+
+def calibration_view(*, recording: Recording, settings: Settings) -> CalibrationView:
+    cal = recording.calibration
+    details: dict[str, Any] = dict(cal.details or {}) if cal else {}
+    method = cal.method if cal else "uncalibrated"
+    pitch = cal.pitch_deg if cal else None
+    conf = cal.confidence if cal else None
+    banner = None
+    if pitch is None:
+        banner = (
+            "This recording is uncalibrated: the camera pitch is unknown, so the trunk angle is "
+            "relative to the camera, not to gravity. Calibrate it by hand: click the box's four "
+            "top-rim corners on the frame below."
+        )
+    elif method in AUTOMATIC and (conf or 0.0) < low_confidence_threshold():
+        banner = (
+            f"The automatic calibration has low confidence ({conf or 0.0:.2f}). Check the box "
+            "outline below; if it does not sit on the box's top rim, calibrate by hand by "
+            "clicking the rim's four corners."
+        )
+    corners = details.get("box_corners_px") or details.get("marker_corners_px") or []
+    points = (
+        " ".join(f"{float(x):.1f},{float(y):.1f}" for x, y in corners) if len(corners) == 4 else ""
+    )
+    hz = details.get("horizon_px") or []
+    horizon = (
+        (float(hz[0][0]), float(hz[0][1]), float(hz[1][0]), float(hz[1][1]))
+        if len(hz) == 2
+        else None
+    )
+    has_frame = frame_path(recording, settings) is not None
+    setup = recording.camera_setup
+    return CalibrationView(
+        method=method,
+        pitch_deg=pitch,
+        roll_deg=cal.roll_deg if cal else None,
+        confidence=conf,
+        needs_manual=banner is not None,
+        banner=banner,
+        has_frame=has_frame,
+        image_size=_size(details, recording.media),
+        box_points=points,
+        horizon=horizon,
+        can_calibrate=has_frame and recording.status == Status.done.value,
+        setup_name=str(details.get("setup") or (setup.name if setup else "")) or None,
+    )
+
+
+NUMBER = re.compile(r"-?\d+(?:\.\d+)?")
+
+
+def parse_corners(text: str) -> list[float]:
+    """ "x1,y1,x2,y2,x3,y3,x4,y4" (any separators) -> eight numbers, or CalibrationFormError."""
+    values = [float(v) for v in NUMBER.findall(text or "")]
+    if len(values) != 8:
+        n = len(values) // 2
+        raise CalibrationFormError(
+            f"Click exactly the four top-rim corners of the box ({n} point{'s' * (n != 1)} "
+            "received)."
+        )
+    return values
+
+
+def _read_rgb(path: Path) -> Any:
+    import cv2
+
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise CalibrationFormError("The calibration frame could not be read; retry the analysis.")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def manual_calibration(*, recording: Recording, corners: list[float], settings: Settings) -> Any:
+    """Pitch and roll from four clicked corners on the stored frame (nothing is changed).
+
+    Returns:
+        ``analysis.Calibration`` (method "corners").
+
+    Raises:
+        CalibrationFormError: not analysed yet, no frame, or the library's CalibrationError reason.
+    """
+    from worker.pipeline.calibration import calibrate_frames
+    from worker.pipeline.errors import CalibrationError
+
+    if recording.status != Status.done.value or recording.artifact_dir is None:
+        raise CalibrationFormError("Calibrate by hand once the recording has been analysed.")
+    path = frame_path(recording, settings)
+    if path is None:
+        raise CalibrationFormError("This recording has no calibration frame; retry its analysis.")
+    details = (recording.calibration.details or {}) if recording.calibration else {}
+    index = int(details.get("best_frame", 0) or 0)
+    try:
+        return calibrate_frames([(index, _read_rgb(path))], "corners", corners=corners)
+    except CalibrationError as exc:
+        raise CalibrationFormError(exc.reason) from None
+
+
+def _recalibrate_folder(folder: Path, cal: Any) -> None:
+    """``artifacts.recalibrate`` on a copy of ``folder``, swapped in when complete."""
+    from worker.pipeline import artifacts
+
+    token = secrets.token_hex(6)
+    work = folder.with_name(f"{folder.name}.recal-{token}")
+    old = folder.with_name(f"{folder.name}.old-{token}")
+    shutil.copytree(folder, work)
+    try:
+        artifacts.recalibrate(work, cal)
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        raise
+    os.replace(folder, old)
+    os.replace(work, folder)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def apply_manual_calibration(
+    session: Session, *, recording: Recording, corners: list[float], settings: Settings
+) -> Calibration:
+    """Compute, apply (angles rewritten, no pose re-run) and store a manual calibration.
+
+    The recording's Calibration and AngleSeries rows are updated (not committed); the caller
+    commits and then queues the re-scoring.
+
+    Raises:
+        CalibrationFormError: the corners are refused; nothing was changed.
+    """
+    from worker.jobs import apply_summary
+
+    cal = manual_calibration(recording=recording, corners=corners, settings=settings)
+    folder = analysis_folder(recording, settings)
+    assert folder is not None
+    try:
+        _recalibrate_folder(folder, cal)
+    except (OSError, ValueError, KeyError) as exc:
+        log.warning("recording %s: recalibration failed (%s)", recording.id, type(exc).__name__)
+        raise CalibrationFormError(
+            "The stored analysis could not be recalibrated; retry the analysis."
+        ) from None
+    apply_summary(session, recording=recording, folder=folder)
+    assert recording.calibration is not None
+    return recording.calibration
+
+
+def rescore_target(session: Session, *, recording: Recording) -> int | None:
+    """The active reference to re-score a patient recording against, or None."""
+    from app.models import ReferenceSet, RefStatus
+
+    if recording.visit_id is None or recording.status != Status.done.value:
+        return None
+    return session.scalar(
+        select(ReferenceSet.id).where(ReferenceSet.status == RefStatus.active.value)
+    )
+
+
+# ---- saved camera setups --------------------------------------------------------------------
+
+
+def list_camera_setups(session: Session) -> list[CameraSetup]:
+    return list(session.scalars(select(CameraSetup).order_by(CameraSetup.name)))
+
+
+def save_camera_setup(
+    session: Session, *, recording: Recording, name: str, user: User | None
+) -> CameraSetup:
+    """Store the recording's calibration as a named camera setup (added, not committed)."""
+    from worker.pipeline.analysis import Calibration as PipelineCalibration
+    from worker.pipeline.calibration.setups import setup_from_calibration
+    from worker.pipeline.errors import CalibrationError
+
+    name = " ".join((name or "").split())
+    if not name:
+        raise CalibrationFormError("Give the camera setup a name (e.g. “Room 2 tripod”).")
+    if len(name) > 100:
+        raise CalibrationFormError("The camera setup's name is too long (100 characters at most).")
+    if session.scalar(select(CameraSetup.id).where(CameraSetup.name == name)) is not None:
+        raise CalibrationFormError(f"A camera setup named {name!r} already exists.")
+    row = recording.calibration
+    if row is None or row.pitch_deg is None:
+        raise CalibrationFormError("An uncalibrated result cannot be saved as a camera setup.")
+    details = dict(row.details or {})
+    if not details.get("image_size") and recording.media:
+        details["image_size"] = [recording.media.get("width"), recording.media.get("height")]
+    cal = PipelineCalibration(
+        row.pitch_deg, row.roll_deg or 0.0, row.method, row.confidence or 0.0, details
+    )
+    try:
+        setup = setup_from_calibration(name, cal, source=f"recording #{recording.id}")
+    except CalibrationError as exc:
+        raise CalibrationFormError(exc.reason) from None
+    size = setup.image_size
+    out = CameraSetup(
+        name=setup.name,
+        pitch_deg=setup.pitch_deg,
+        roll_deg=setup.roll_deg,
+        method=setup.method,
+        confidence=setup.confidence,
+        image_width=size[0] if size else None,
+        image_height=size[1] if size else None,
+        focal_px=setup.focal_px,
+        source=setup.source,
+        created_by_id=user.id if user else None,
+    )
+    session.add(out)
+    session.flush()
+    return out

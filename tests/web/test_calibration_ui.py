@@ -1,0 +1,406 @@
+"""Calibration on the recording page: overlay, banner, manual corners, saved camera setups.
+
+An "analysed recording" here is a synthetic analysis folder (``synth``: real keypoints.npz, so
+``artifacts.recalibrate`` works without pose) plus a rendered BBT scene as its calibration frame,
+whose true rim corners and camera pitch are known.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from app.models import AuditEvent, CameraSetup, Recording, Score
+from worker import jobs
+
+from .conftest import csrf
+
+SCENE_SEED = 5
+
+
+@dataclass
+class Analysed:
+    rec: Recording
+    folder: Path
+    scene: Any
+
+
+def _angles(folder: Path) -> dict[str, np.ndarray]:
+    with (folder / "angles.csv").open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return {k: np.array([float(r[k]) if r[k] else np.nan for r in rows]) for k in rows[0]}
+
+
+def _digest(folder: Path) -> dict[str, str]:
+    names = ("angles.csv", "summary.json", "keypoints.npz")
+    return {n: hashlib.sha256((folder / n).read_bytes()).hexdigest() for n in names}
+
+
+@pytest.fixture()
+def analysed(db: Any, factory: Any) -> Analysed:
+    """A done patient recording: synthetic analysis + a rendered box scene as its frame."""
+    from worker.pipeline import synth
+    from worker.pipeline.calibration.scenes import SceneParams, render_scene
+
+    root = jobs.get_settings().media_root / "analyses" / "syn"
+    manifest = synth.write_synthetic_set(
+        root, 1, "trunk_compensation", 0.6, 11, duration_s=8.0, plot=False
+    )
+    with manifest.open(newline="") as fh:
+        src = manifest.parent / next(csv.DictReader(fh))["folder"]
+    rec = factory("recording", side="MI", status="done", progress=1.0)
+    folder = jobs.get_settings().media_root / "analyses" / str(rec.id)
+    shutil.copytree(src, folder)
+    scene = render_scene(SCENE_SEED, SceneParams(occluders=False))
+    jobs.write_calibration_frame(scene.frames[0], folder)
+    rec.artifact_dir = str(folder.relative_to(jobs.get_settings().media_root))
+    db.commit()
+    jobs.store_analysis(rec.id, folder)
+    db.expire_all()
+    rec = db.get(Recording, rec.id)
+    # pretend the automatic method was unsure, so the page asks for manual calibration
+    assert rec.calibration is not None
+    rec.calibration.method, rec.calibration.confidence = "auto", 0.2
+    db.commit()
+    return Analysed(rec, folder, scene)
+
+
+def _post_corners(client: Any, rid: int, token: str, corners: Any) -> Any:
+    text = ",".join(f"{v:.2f}" for v in np.asarray(corners, float).ravel())
+    return client.post(
+        f"/recordings/{rid}/calibration", data={"csrf_token": token, "corners": text}
+    )
+
+
+def test_overlay_and_low_confidence_banner(auth: Any, client: Any, analysed: Analysed) -> None:
+    auth.login()
+    page = client.get(f"/recordings/{analysed.rec.id}").text
+    assert 'id="calibration-banner"' in page and "low confidence (0.20)" in page
+    assert f'src="/recordings/{analysed.rec.id}/calibration/frame.jpg"' in page
+    assert 'id="calib-form"' in page and 'name="corners"' in page
+    assert "/static/calibrate.js" in page
+    r = client.get(f"/recordings/{analysed.rec.id}/calibration/frame.jpg")
+    assert r.status_code == 200 and r.headers["content-type"] == "image/jpeg"
+    assert r.content[:3] == b"\xff\xd8\xff"
+
+
+def test_uncalibrated_recording_asks_for_manual(
+    auth: Any, client: Any, db: Any, analysed: Analysed
+) -> None:
+    cal = analysed.rec.calibration
+    assert cal is not None
+    cal.method, cal.pitch_deg, cal.confidence = "uncalibrated", None, 0.0
+    db.commit()
+    auth.login()
+    page = client.get(f"/recordings/{analysed.rec.id}").text
+    assert 'id="calibration-banner"' in page and "uncalibrated" in page
+    assert 'id="setup-form"' not in page  # nothing to save as a setup
+
+
+def test_manual_corners_recalibrate_and_rescore(
+    auth: Any,
+    client: Any,
+    db: Any,
+    analysed: Analysed,
+    active_reference: Any,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from app.services import jobs as web_jobs
+    from worker.pipeline import artifacts
+    from worker.pipeline.calibration import calibrate_frames
+
+    rid = analysed.rec.id
+    assert jobs.run_scoring(rid, active_reference.id) == "scored"
+    db.expire_all()
+    old_ratio = db.query(Score).one().ratio
+    before = _angles(analysed.folder)
+    # what recalibrate makes of the library's corners result, on a copy of the folder
+    scene = analysed.scene
+    clicked = np.round(scene.corners_px[[2, 0, 3, 1]], 2)  # any click order, as posted
+    expected_cal = calibrate_frames([(0, scene.frames[0])], "corners", corners=clicked.ravel())
+    copy = analysed.folder.with_name("expected")
+    shutil.copytree(analysed.folder, copy)
+    artifacts.recalibrate(copy, expected_cal)
+    expected = _angles(copy)
+    queued: list[tuple[int, int]] = []
+
+    def enqueue(*, recording_id: int, reference_set_id: int) -> None:
+        queued.append((recording_id, reference_set_id))
+        jobs.run_scoring(recording_id, reference_set_id)  # what the worker does
+
+    monkeypatch.setattr(web_jobs, "enqueue_scoring", enqueue)
+    token = auth.login()
+    r = _post_corners(client, rid, token, clicked)
+    assert r.status_code == 303 and r.headers["location"].endswith(f"/recordings/{rid}#calibration")
+
+    db.expire_all()
+    rec = db.get(Recording, rid)
+    cal = rec.calibration
+    assert cal.method == "corners"
+    assert cal.pitch_deg == pytest.approx(scene.camera.pitch_deg, abs=0.1)
+    assert cal.roll_deg == pytest.approx(scene.camera.roll_deg, abs=0.1)
+    assert len(cal.details["box_corners_px"]) == 4 and len(cal.details["horizon_px"]) == 2
+    after = _angles(analysed.folder)
+    assert not np.allclose(after["trunk_deg"], before["trunk_deg"], equal_nan=True)
+    np.testing.assert_allclose(after["trunk_deg"], expected["trunk_deg"], atol=1e-3)
+    for name in ("elbow_deg", "index_mcp_deg", "wrist_deg"):
+        np.testing.assert_array_equal(after[name], before[name])
+    assert rec.angle_series.stats["trunk"]["median"] == pytest.approx(
+        float(np.nanmedian(expected["trunk_deg"][expected["valid"] == 1])), abs=0.01
+    )
+    summary = artifacts.read_summary(analysed.folder)
+    assert summary["calibration"]["method"] == "corners"
+    assert (analysed.folder / "calibration_frame.jpg").is_file()  # kept by the swap
+    assert not list(analysed.folder.parent.glob(f"{rid}.*"))  # no work folders left behind
+    # the score was re-queued against the active reference and recomputed
+    assert queued == [(rid, active_reference.id)]
+    score = db.query(Score).one()
+    assert score.reference_version == "R-SYN-TEST" and score.ratio != old_ratio
+    events = db.query(AuditEvent).filter_by(action="calibrate", object_id=rid).all()
+    assert len(events) == 1 and events[0].detail == "corners"
+    page = client.get(f"/recordings/{rid}").text
+    assert f"pitch {cal.pitch_deg:.1f}°" in page  # the flash
+    assert 'id="calibration-banner"' not in page
+    assert f"{cal.pitch_deg:.1f}°</dd>" in page
+
+
+@pytest.mark.parametrize(
+    ("corners", "message"),
+    [
+        ([[10, 10], [200, 12], [190, 150]], "four top-rim corners of the box (3 points"),
+        ([[100, 100]] * 4, "do not outline the box"),
+        ([[10, 10], [100, 10], [200, 10], [300, 10]], "do not outline the box"),
+    ],
+    ids=["three-points", "same-point", "collinear"],
+)
+def test_bad_corners_change_nothing(
+    auth: Any,
+    client: Any,
+    db: Any,
+    analysed: Analysed,
+    active_reference: Any,
+    monkeypatch: pytest.MonkeyPatch,
+    corners: list[list[float]],
+    message: str,
+) -> None:
+    from app.services import jobs as web_jobs
+
+    queued: list[Any] = []
+    monkeypatch.setattr(web_jobs, "enqueue_scoring", lambda **k: queued.append(k))
+    rid = analysed.rec.id
+    files = _digest(analysed.folder)
+    token = auth.login()
+    r = _post_corners(client, rid, token, corners)
+    assert r.status_code == 303
+    page = client.get(f"/recordings/{rid}").text
+    assert "Manual calibration not applied" in page and message in page
+    db.expire_all()
+    rec = db.get(Recording, rid)
+    assert rec.calibration.method == "auto" and rec.calibration.confidence == 0.2
+    assert _digest(analysed.folder) == files
+    assert queued == []
+    assert db.query(AuditEvent).filter_by(action="calibrate").count() == 0
+
+
+def test_corners_need_an_analysed_recording(auth: Any, client: Any, factory: Any) -> None:
+    rec = factory("recording", status="failed", error_reason="x")
+    token = auth.login()
+    r = _post_corners(client, rec.id, token, np.arange(8.0) * 40)
+    assert r.status_code == 303
+    assert "once the recording has been analysed" in client.get(f"/recordings/{rec.id}").text
+    assert client.get(f"/recordings/{rec.id}/calibration/frame.jpg").status_code == 404
+
+
+def test_corners_post_needs_csrf(auth: Any, client: Any, analysed: Analysed) -> None:
+    auth.login()
+    r = client.post(f"/recordings/{analysed.rec.id}/calibration", data={"corners": "1,2"})
+    assert r.status_code == 403
+
+
+def _clip_16x9(path: Path) -> Path:
+    """A 4 s, 640×360 clip of a rendered box scene (nobody in view)."""
+    import cv2
+
+    from worker.pipeline.calibration.scenes import SceneParams, render_scene
+
+    frame = render_scene(SCENE_SEED, SceneParams(occluders=False)).frames[0]
+    bgr = cv2.cvtColor(frame, cv2.COLOR_RGB2BGR)
+    out = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), 22.0, (640, 360))
+    for i in range(88):
+        img = bgr.copy()
+        cv2.circle(img, (40 + 3 * i, 40), 8, (0, 0, 255), -1)  # frames differ a little
+        out.write(img)
+    out.release()
+    return path
+
+
+def test_saved_setup_used_by_later_upload(
+    auth: Any,
+    client: Any,
+    db: Any,
+    factory: Any,
+    analysed: Analysed,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from app.services import jobs as web_jobs
+    from worker.pipeline import calibration as pipeline_calibration
+
+    monkeypatch.setattr(web_jobs, "enqueue_scoring", lambda **k: None)
+    monkeypatch.setattr(web_jobs, "enqueue_analysis", lambda *a, **k: "t")
+    token = auth.login()
+    scene = analysed.scene
+    assert _post_corners(client, analysed.rec.id, token, scene.corners_px).status_code == 303
+    # save it as a named setup (a duplicate name is refused)
+    r = client.post(
+        f"/recordings/{analysed.rec.id}/camera-setup",
+        data={"csrf_token": token, "name": "Room 2 tripod"},
+    )
+    assert r.status_code == 303
+    setup = db.query(CameraSetup).one()
+    assert setup.method == "corners" and setup.source == f"recording #{analysed.rec.id}"
+    assert setup.pitch_deg == pytest.approx(scene.camera.pitch_deg, abs=0.1)
+    assert (setup.image_width, setup.image_height) == (640, 360) and setup.focal_px
+    assert setup.created_by is not None and setup.created_by.role == "therapist"
+    client.post(
+        f"/recordings/{analysed.rec.id}/camera-setup",
+        data={"csrf_token": token, "name": "Room 2 tripod"},
+    )
+    assert "already exists" in client.get(f"/recordings/{analysed.rec.id}").text
+    assert db.query(CameraSetup).count() == 1
+    listing = client.get("/camera-setups")
+    assert listing.status_code == 200 and "Room 2 tripod" in listing.text
+    # the upload form offers it; an upload with it stores the choice
+    visit = factory("visit")
+    form = client.get(f"/visits/{visit.id}").text
+    assert f'<option value="{setup.id}">Room 2 tripod' in form
+    clip = _clip_16x9(tmp_path / "box.mp4")
+    r = client.post(
+        f"/visits/{visit.id}/recordings?hand=right&side=LI&filename=box.mp4"
+        f"&camera_setup={setup.id}",
+        content=clip.read_bytes(),
+        headers={"X-CSRF-Token": token},
+    )
+    assert r.status_code == 201, r.text
+    rid = int(r.json()["id"])
+    assert db.get(Recording, rid).camera_setup_id == setup.id
+    # the job calibrates from the setup and never runs the automatic method
+    methods: list[str] = []
+    real = pipeline_calibration.calibrate_video
+    cals: list[Any] = []
+
+    def spy(*args: Any, **kwargs: Any) -> Any:
+        methods.append(args[2] if len(args) > 2 else kwargs.get("method", "auto"))
+        return real(*args, **kwargs)
+
+    real_calibrate = jobs.calibrate
+
+    def spy_calibrate(*args: Any) -> Any:
+        cals.append(real_calibrate(*args))
+        return cals[-1]
+
+    monkeypatch.setattr(pipeline_calibration, "calibrate_video", spy)
+    monkeypatch.setattr(jobs, "calibrate", spy_calibrate)
+    assert jobs.run_analysis(rid) == "failed"  # nobody in view: fails after calibrating
+    assert methods == ["setup"]
+    cal = cals[0]
+    assert cal.method == "setup" and cal.details["setup"] == "Room 2 tripod"
+    assert cal.pitch_deg == pytest.approx(setup.pitch_deg)
+    assert len(cal.details["horizon_px"]) == 2  # the overlay can draw it
+
+
+def test_setup_from_another_frame_shape_falls_back_to_auto(
+    db: Any, blank_clip: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from worker.pipeline import calibration as pipeline_calibration
+    from worker.pipeline import video
+
+    row = CameraSetup(name="Portrait", pitch_deg=20.0, roll_deg=0.0, method="corners",
+                      confidence=1.0, image_width=360, image_height=640)  # fmt: skip
+    db.add(row)
+    db.commit()
+    methods: list[str] = []
+    real = pipeline_calibration.calibrate_video
+
+    def spy(*args: Any, **kwargs: Any) -> Any:
+        methods.append(args[2])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(pipeline_calibration, "calibrate_video", spy)
+    info = video.probe(blank_clip, video.VideoParams())
+    cal = jobs.calibrate(blank_clip, info, jobs.camera_setup_of(row))
+    assert methods == ["setup", "auto"] and cal.method != "setup"
+
+
+def test_setup_needs_a_name_and_a_calibration(
+    auth: Any, client: Any, db: Any, analysed: Analysed
+) -> None:
+    token = auth.login("admin")
+    client.post(f"/recordings/{analysed.rec.id}/camera-setup", data={"csrf_token": token})
+    assert "Give the camera setup a name" in client.get(f"/recordings/{analysed.rec.id}").text
+    cal = analysed.rec.calibration
+    assert cal is not None
+    cal.pitch_deg = None
+    db.commit()
+    client.post(
+        f"/recordings/{analysed.rec.id}/camera-setup", data={"csrf_token": token, "name": "X"}
+    )
+    assert "uncalibrated" in client.get(f"/recordings/{analysed.rec.id}").text
+    assert db.query(CameraSetup).count() == 0
+    assert client.get("/camera-setups").status_code == 200  # admins list them too
+
+
+@pytest.mark.slow
+@pytest.mark.media
+def test_real_clip_with_setup_stores_frame_and_setup_calibration(
+    auth: Any, client: Any, db: Any, factory: Any, person_clip: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:  # fmt: skip
+    from app.services import jobs as web_jobs
+
+    monkeypatch.setattr(web_jobs, "enqueue_analysis", lambda *a, **k: "t")
+    row = CameraSetup(name="Tripod", pitch_deg=25.0, roll_deg=1.5, method="corners", confidence=1.0,
+                      image_width=1280, image_height=720, focal_px=1000.0)  # fmt: skip
+    db.add(row)
+    db.commit()
+    token = auth.login()
+    visit = factory("visit")
+    r = client.post(
+        f"/visits/{visit.id}/recordings?hand=right&side=MI&filename=c.mp4&camera_setup={row.id}",
+        content=person_clip.read_bytes(),
+        headers={"X-CSRF-Token": token},
+    )
+    assert r.status_code == 201, r.text
+    rid = int(r.json()["id"])
+    assert jobs.run_analysis(rid) == "done"
+    db.expire_all()
+    rec = db.get(Recording, rid)
+    assert rec.calibration.method == "setup" and rec.calibration.pitch_deg == 25.0
+    assert rec.calibration.details["setup"] == "Tripod"
+    assert (jobs.media_path(rec.artifact_dir) / "calibration_frame.jpg").is_file()
+    page = client.get(f"/recordings/{rid}").text
+    assert 'id="calib-horizon"' in page and "camera setup “Tripod”" in page
+    assert client.get(f"/recordings/{rid}/calibration/frame.jpg").status_code == 200
+    # the frame is the video's own size, so clicked corners share its pixels
+    import cv2
+
+    img = cv2.imread(str(jobs.media_path(rec.artifact_dir) / "calibration_frame.jpg"))
+    assert img.shape[:2] == (rec.media["height"], rec.media["width"])
+
+
+def test_anonymous_cannot_fetch_frame(client: Any, analysed: Analysed) -> None:
+    r = client.get(f"/recordings/{analysed.rec.id}/calibration/frame.jpg")
+    assert r.status_code == 303 and r.headers["location"].startswith("/login")
+    token = csrf(client)
+    r = client.post(
+        f"/recordings/{analysed.rec.id}/calibration",
+        data={"csrf_token": token, "corners": "1,2,3,4,5,6,7,8"},
+    )
+    assert r.status_code == 401
