@@ -1,6 +1,7 @@
 // Manual calibration: click the box's four top-rim corners on the calibration frame.
-// Points are kept in the frame's own pixels (the SVG's viewBox), shown as numbered dots,
-// and posted as "x1,y1,...,x4,y4" with the page's CSRF token (a plain form post).
+// Dots are drawn in the overlay's coordinates (the SVG's viewBox: the calibration's image size,
+// or the frame's own size when unknown); the corners are posted in the JPEG frame's own pixels
+// as "x1,y1,...,x4,y4" with the page's CSRF token (a plain form post).
 (function () {
   "use strict";
   const img = document.getElementById("calib-img");
@@ -44,7 +45,8 @@
       label.textContent = String(i + 1);
       clicks.appendChild(label);
     });
-    field.value = points.map(p => p[0].toFixed(1) + "," + p[1].toFixed(1)).join(",");
+    const sx = img.naturalWidth / vb.width, sy = img.naturalHeight / vb.height;
+    field.value = points.map(p => (p[0] * sx).toFixed(1) + "," + (p[1] * sy).toFixed(1)).join(",");
     count.textContent = String(points.length);
     submit.disabled = points.length !== 4;
   }

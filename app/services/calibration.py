@@ -70,19 +70,18 @@ class CalibrationView:
     needs_manual: bool
     banner: str | None
     has_frame: bool
-    image_size: tuple[int, int] | None
+    image_size: tuple[int, int] | None  # the overlay's pixel space (the frame's, in practice)
     box_points: str  # SVG polygon points "x,y x,y ..." in image pixels, "" when none
     horizon: tuple[float, float, float, float] | None  # x1, y1, x2, y2 in image pixels
     can_calibrate: bool
     setup_name: str | None
 
 
-def _size(details: dict[str, Any], media: dict[str, Any] | None) -> tuple[int, int] | None:
+def _size(details: dict[str, Any]) -> tuple[int, int] | None:
+    """The pixel space of the overlay's coordinates; None = the frame's own (set by the page)."""
     size = details.get("image_size")
-    if size and len(size) == 2:
+    if size and len(size) == 2 and size[0] and size[1]:
         return int(size[0]), int(size[1])
-    if media and media.get("width") and media.get("height"):
-        return int(media["width"]), int(media["height"])
     return None
 
 
@@ -125,7 +124,7 @@ def calibration_view(*, recording: Recording, settings: Settings) -> Calibration
         needs_manual=banner is not None,
         banner=banner,
         has_frame=has_frame,
-        image_size=_size(details, recording.media),
+        image_size=_size(details),
         box_points=points,
         horizon=horizon,
         can_calibrate=has_frame and recording.status == Status.done.value,

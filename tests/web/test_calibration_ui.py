@@ -20,7 +20,12 @@ import pytest
 from app.models import AuditEvent, CameraSetup, Recording, Score
 from worker import jobs
 
+from . import test_browser
 from .conftest import csrf
+
+# the browser test's fixtures (headless Chromium on a live server), shared with test_browser
+live_server = test_browser.live_server
+page = test_browser.page
 
 SCENE_SEED = 5
 
@@ -81,11 +86,11 @@ def _post_corners(client: Any, rid: int, token: str, corners: Any) -> Any:
 
 def test_overlay_and_low_confidence_banner(auth: Any, client: Any, analysed: Analysed) -> None:
     auth.login()
-    page = client.get(f"/recordings/{analysed.rec.id}").text
-    assert 'id="calibration-banner"' in page and "low confidence (0.20)" in page
-    assert f'src="/recordings/{analysed.rec.id}/calibration/frame.jpg"' in page
-    assert 'id="calib-form"' in page and 'name="corners"' in page
-    assert "/static/calibrate.js" in page
+    html = client.get(f"/recordings/{analysed.rec.id}").text
+    assert 'id="calibration-banner"' in html and "low confidence (0.20)" in html
+    assert f'src="/recordings/{analysed.rec.id}/calibration/frame.jpg"' in html
+    assert 'id="calib-form"' in html and 'name="corners"' in html
+    assert "/static/calibrate.js" in html
     r = client.get(f"/recordings/{analysed.rec.id}/calibration/frame.jpg")
     assert r.status_code == 200 and r.headers["content-type"] == "image/jpeg"
     assert r.content[:3] == b"\xff\xd8\xff"
@@ -99,9 +104,9 @@ def test_uncalibrated_recording_asks_for_manual(
     cal.method, cal.pitch_deg, cal.confidence = "uncalibrated", None, 0.0
     db.commit()
     auth.login()
-    page = client.get(f"/recordings/{analysed.rec.id}").text
-    assert 'id="calibration-banner"' in page and "uncalibrated" in page
-    assert 'id="setup-form"' not in page  # nothing to save as a setup
+    html = client.get(f"/recordings/{analysed.rec.id}").text
+    assert 'id="calibration-banner"' in html and "uncalibrated" in html
+    assert 'id="setup-form"' not in html  # nothing to save as a setup
 
 
 def test_manual_corners_recalibrate_and_rescore(
@@ -165,10 +170,10 @@ def test_manual_corners_recalibrate_and_rescore(
     assert score.reference_version == "R-SYN-TEST" and score.ratio != old_ratio
     events = db.query(AuditEvent).filter_by(action="calibrate", object_id=rid).all()
     assert len(events) == 1 and events[0].detail == "corners"
-    page = client.get(f"/recordings/{rid}").text
-    assert f"pitch {cal.pitch_deg:.1f}°" in page  # the flash
-    assert 'id="calibration-banner"' not in page
-    assert f"{cal.pitch_deg:.1f}°</dd>" in page
+    html = client.get(f"/recordings/{rid}").text
+    assert f"pitch {cal.pitch_deg:.1f}°" in html  # the flash
+    assert 'id="calibration-banner"' not in html
+    assert f"{cal.pitch_deg:.1f}°</dd>" in html
 
 
 @pytest.mark.parametrize(
@@ -199,8 +204,8 @@ def test_bad_corners_change_nothing(
     token = auth.login()
     r = _post_corners(client, rid, token, corners)
     assert r.status_code == 303
-    page = client.get(f"/recordings/{rid}").text
-    assert "Manual calibration not applied" in page and message in page
+    html = client.get(f"/recordings/{rid}").text
+    assert "Manual calibration not applied" in html and message in html
     db.expire_all()
     rec = db.get(Recording, rid)
     assert rec.calibration.method == "auto" and rec.calibration.confidence == 0.2
@@ -385,8 +390,8 @@ def test_real_clip_with_setup_stores_frame_and_setup_calibration(
     assert rec.calibration.method == "setup" and rec.calibration.pitch_deg == 25.0
     assert rec.calibration.details["setup"] == "Tripod"
     assert (jobs.media_path(rec.artifact_dir) / "calibration_frame.jpg").is_file()
-    page = client.get(f"/recordings/{rid}").text
-    assert 'id="calib-horizon"' in page and "camera setup “Tripod”" in page
+    html = client.get(f"/recordings/{rid}").text
+    assert 'id="calib-horizon"' in html and "camera setup “Tripod”" in html
     assert client.get(f"/recordings/{rid}/calibration/frame.jpg").status_code == 200
     # the frame is the video's own size, so clicked corners share its pixels
     import cv2
@@ -404,3 +409,41 @@ def test_anonymous_cannot_fetch_frame(client: Any, analysed: Analysed) -> None:
         data={"csrf_token": token, "corners": "1,2,3,4,5,6,7,8"},
     )
     assert r.status_code == 401
+
+
+@pytest.mark.browser
+@pytest.mark.slow
+def test_browser_click_four_corners(
+    auth: Any, db: Any, analysed: Analysed, live_server: str, page: Any, artifacts_dir: Path
+) -> None:
+    """Headless Chromium: click the rim's corners on the frame, apply, see the new pitch."""
+    from .conftest import PASSWORD
+
+    auth.make_user("therapist", "calib@clinic.test")
+    rid = analysed.rec.id
+    page.goto(f"{live_server}/login")
+    page.fill("input[name=email]", "calib@clinic.test")
+    page.fill("input[name=password]", PASSWORD)
+    page.click("button[type=submit]")
+    page.wait_for_url("**/patients")
+    page.goto(f"{live_server}/recordings/{rid}")
+    assert page.is_visible("#calibration-banner")
+    page.wait_for_function("document.getElementById('calib-img').complete")
+    box = page.locator("#calib-svg").bounding_box()
+    scale = box["width"] / 640.0
+    corners = analysed.scene.corners_px
+    page.locator("#calib-svg").click(position={"x": 5.0, "y": 5.0})  # a wrong click ...
+    page.click("#calib-reset")  # ... undone
+    assert page.inner_text("#calib-count") == "0"
+    for x, y in corners:
+        page.locator("#calib-svg").click(position={"x": float(x) * scale, "y": float(y) * scale})
+    assert page.inner_text("#calib-count") == "4"
+    assert page.locator("#calib-clicks circle").count() == 4
+    page.screenshot(path=str(artifacts_dir / "web-calibration-1-clicked.png"), full_page=True)
+    page.click("#calib-submit")
+    page.wait_for_selector("#calibration-method:has-text('corners')")
+    pitch = float(page.inner_text("#calibration-pitch").rstrip("°"))
+    assert pitch == pytest.approx(analysed.scene.camera.pitch_deg, abs=1.5)
+    assert not page.is_visible("#calibration-banner")
+    assert page.locator("#calib-outline").count() == 1
+    page.screenshot(path=str(artifacts_dir / "web-calibration-2-applied.png"), full_page=True)
