@@ -11,7 +11,7 @@ from app.deps import AdminUser, CsrfDep, SessionDep, SettingsDep
 from app.models import HealthySubject, ReferenceSet, User
 from app.routes.patients import _form
 from app.routes.recordings import receive_upload
-from app.services import audit, jobs, references, results, users
+from app.services import audit, calibration, jobs, references, results, users
 from app.services.patients import FormError
 from app.services.users import UserError
 from app.templating import flash, render
@@ -113,7 +113,9 @@ def _subject(session: SessionDep, subject_id: int) -> HealthySubject:
 def healthy_page(
     request: Request, session: SessionDep, admin: AdminUser, subject_id: int
 ) -> Response:
-    return render(request, "admin_subject.html", {"subject": _subject(session, subject_id)})
+    setups = calibration.list_camera_setups(session)
+    ctx = {"subject": _subject(session, subject_id), "camera_setups": setups}
+    return render(request, "admin_subject.html", ctx)
 
 
 @router.post("/healthy/{subject_id}/recordings")

@@ -29,7 +29,7 @@ def calibration_frame(
     session: SessionDep, settings: SettingsDep, user: CurrentUser, recording_id: int
 ) -> Response:
     rec = get_recording(session, recording_id, user)
-    path = calibration.frame_path(rec, settings)
+    path = calibration.frame_path(rec, settings, extract=True)
     if path is None:
         raise HTTPException(404, "This recording has no calibration frame.")
     return FileResponse(path, media_type="image/jpeg", headers={"Cache-Control": "no-cache"})

@@ -52,11 +52,38 @@ def analysis_folder(recording: Recording, settings: Settings) -> Path | None:
     return p if p.is_absolute() else settings.media_root / p
 
 
-def frame_path(recording: Recording, settings: Settings) -> Path | None:
-    """The stored calibration frame, or None when the recording has none."""
-    folder = analysis_folder(recording, settings)
-    path = folder / CALIBRATION_FRAME if folder else None
+def _video(recording: Recording, settings: Settings) -> Path | None:
+    path = settings.media_root / recording.video_path if recording.video_path else None
     return path if path is not None and path.is_file() else None
+
+
+def frame_path(recording: Recording, settings: Settings, *, extract: bool = False) -> Path | None:
+    """The stored calibration frame, or None when the recording has none.
+
+    With ``extract``, a recording analysed before frames were kept gets its frame now, decoded
+    from its video (the calibration's best frame, else the first).
+    """
+    folder = analysis_folder(recording, settings)
+    if folder is None or not folder.is_dir():
+        return None
+    path = folder / CALIBRATION_FRAME
+    if path.is_file():
+        return path
+    video_path = _video(recording, settings)
+    if not extract or video_path is None:
+        return None
+    from worker import jobs
+    from worker.pipeline import video
+    from worker.pipeline.analysis import Calibration as PipelineCalibration
+    from worker.pipeline.errors import PipelineError
+
+    details = dict(recording.calibration.details or {}) if recording.calibration else {}
+    try:
+        info = video.probe(video_path, video.VideoParams(min_duration_s=0.0, max_duration_s=1e9))
+    except PipelineError:
+        return None
+    rgb = jobs.calibration_frame(video_path, info, PipelineCalibration(None, details=details))
+    return jobs.write_calibration_frame(rgb, folder) if rgb is not None else None
 
 
 @dataclass(frozen=True)
@@ -114,7 +141,9 @@ def calibration_view(*, recording: Recording, settings: Settings) -> Calibration
         if len(hz) == 2
         else None
     )
-    has_frame = frame_path(recording, settings) is not None
+    has_frame = frame_path(recording, settings) is not None or (
+        recording.artifact_dir is not None and _video(recording, settings) is not None
+    )  # an older recording's frame is extracted when first asked for
     setup = recording.camera_setup
     return CalibrationView(
         method=method,
@@ -170,9 +199,9 @@ def manual_calibration(*, recording: Recording, corners: list[float], settings: 
 
     if recording.status != Status.done.value or recording.artifact_dir is None:
         raise CalibrationFormError("Calibrate by hand once the recording has been analysed.")
-    path = frame_path(recording, settings)
+    path = frame_path(recording, settings, extract=True)
     if path is None:
-        raise CalibrationFormError("This recording has no calibration frame; retry its analysis.")
+        raise CalibrationFormError("This recording has no calibration frame (its video is gone).")
     details = (recording.calibration.details or {}) if recording.calibration else {}
     index = int(details.get("best_frame", 0) or 0)
     try:

@@ -447,3 +447,31 @@ def test_browser_click_four_corners(
     assert not page.is_visible("#calibration-banner")
     assert page.locator("#calib-outline").count() == 1
     page.screenshot(path=str(artifacts_dir / "web-calibration-2-applied.png"), full_page=True)
+
+
+def test_older_recording_gets_its_frame_from_the_video(
+    auth: Any, client: Any, db: Any, analysed: Analysed, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Analysed before frames were kept: the frame is decoded from the video when asked for."""
+    from app.services import jobs as web_jobs
+
+    monkeypatch.setattr(web_jobs, "enqueue_scoring", lambda **k: None)
+    frame = analysed.folder / "calibration_frame.jpg"
+    frame.unlink()
+    videos = jobs.get_settings().media_root / "videos"
+    videos.mkdir(parents=True, exist_ok=True)
+    _clip_16x9(videos / "old.mp4")
+    analysed.rec.video_path = "videos/old.mp4"
+    db.commit()
+    token = auth.login()
+    assert 'id="calib-form"' in client.get(f"/recordings/{analysed.rec.id}").text
+    r = client.get(f"/recordings/{analysed.rec.id}/calibration/frame.jpg")
+    assert r.status_code == 200 and frame.is_file()
+    assert (
+        _post_corners(client, analysed.rec.id, token, analysed.scene.corners_px).status_code == 303
+    )
+    db.expire_all()
+    assert db.get(Recording, analysed.rec.id).calibration.method == "corners"
+    (videos / "old.mp4").unlink()
+    frame.unlink()
+    assert "cannot be calibrated by hand" in client.get(f"/recordings/{analysed.rec.id}").text
