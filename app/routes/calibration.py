@@ -9,7 +9,7 @@ from fastapi import APIRouter, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, RedirectResponse, Response
 
-from app.deps import CsrfDep, CurrentUser, SessionDep, SettingsDep
+from app.deps import AdminUser, CsrfDep, CurrentUser, SessionDep, SettingsDep
 from app.routes.recordings import get_recording
 from app.services import audit, calibration, jobs
 from app.services.calibration import CalibrationFormError
@@ -93,3 +93,18 @@ async def save_camera_setup(
 def camera_setup_list(request: Request, session: SessionDep, user: CurrentUser) -> Response:
     rows = calibration.list_camera_setups(session)
     return render(request, "camera_setups.html", {"setups": rows})
+
+
+@router.post("/camera-setups/{setup_id}/delete")
+def camera_setup_delete(
+    request: Request, session: SessionDep, admin: AdminUser, setup_id: int
+) -> Response:
+    """Admins remove a setup; recordings calibrated from it keep their calibration."""
+    name = calibration.delete_camera_setup(session, setup_id=setup_id)
+    if name is None:
+        raise HTTPException(404, "No such camera setup.")
+    audit.record(session, user=admin, action="delete", object_type="camera_setup",
+                 object_id=setup_id)  # fmt: skip
+    session.commit()
+    flash(request, f"Camera setup “{name}” deleted.")
+    return RedirectResponse("/camera-setups", status_code=303)

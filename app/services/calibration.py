@@ -318,3 +318,17 @@ def save_camera_setup(
     session.add(out)
     session.flush()
     return out
+
+
+def delete_camera_setup(session: Session, *, setup_id: int) -> str | None:
+    """Delete a setup (not committed); returns its name, or None when there is no such setup.
+
+    Recordings uploaded with it keep their stored calibration; their link is cleared.
+    """
+    row = session.get(CameraSetup, setup_id)
+    if row is None:
+        return None
+    name = row.name
+    session.delete(row)
+    session.flush()
+    return name

@@ -43,6 +43,7 @@ MATRIX = [
     ("POST", "/recordings/{recording_id}/calibration", LOGIN),
     ("POST", "/recordings/{recording_id}/camera-setup", LOGIN),
     ("GET", "/camera-setups", LOGIN),
+    ("POST", "/camera-setups/{setup_id}/delete", ADMIN),
     ("GET", "/admin/users", ADMIN),
     ("POST", "/admin/users", ADMIN),
     ("POST", "/admin/users/{user_id}/active", ADMIN),
@@ -75,12 +76,14 @@ def world(factory: Any, db: Any) -> dict[str, int]:
     visit = factory("visit", patient=patient)
     rec = factory("recording", visit=visit, status="failed", error_reason="x")
     subject = factory("healthy")
-    from app.models import ReferenceSet, User
+    from app.models import CameraSetup, ReferenceSet, User
     from app.security import hash_password
 
+    setup = CameraSetup(name="Room 1", pitch_deg=20.0, roll_deg=0.0, method="corners",
+                        confidence=1.0)  # fmt: skip
     ref = ReferenceSet(version="R-test", status="ready")
     other = User(email="other@clinic.test", password_hash=hash_password("whatever1"))
-    db.add_all([ref, other])
+    db.add_all([ref, other, setup])
     db.commit()
     return {
         "patient_id": patient.id,
@@ -90,6 +93,7 @@ def world(factory: Any, db: Any) -> dict[str, int]:
         "reference_id": ref.id,
         "user_id": other.id,
         "name": "angles.csv",
+        "setup_id": setup.id,
     }
 
 

@@ -475,3 +475,23 @@ def test_older_recording_gets_its_frame_from_the_video(
     (videos / "old.mp4").unlink()
     frame.unlink()
     assert "cannot be calibrated by hand" in client.get(f"/recordings/{analysed.rec.id}").text
+
+
+def test_admin_deletes_a_setup_recordings_keep_calibration(
+    auth: Any, client: Any, db: Any, factory: Any
+) -> None:
+    setup = CameraSetup(name="Old <tripod>", pitch_deg=20.0, roll_deg=0.0, method="corners",
+                        confidence=1.0)  # fmt: skip
+    db.add(setup)
+    db.commit()
+    rec = factory("recording", camera_setup_id=setup.id)
+    token = auth.login("admin")
+    html = client.get("/camera-setups").text
+    assert "Old &lt;tripod&gt;" in html and f'id="delete-setup-{setup.id}"' in html
+    r = client.post(f"/camera-setups/{setup.id}/delete", data={"csrf_token": token})
+    assert r.status_code == 303
+    db.expire_all()
+    assert db.query(CameraSetup).count() == 0
+    assert db.get(Recording, rec.id).camera_setup_id is None
+    assert db.query(AuditEvent).filter_by(action="delete", object_type="camera_setup").count() == 1
+    assert client.post("/camera-setups/999/delete", data={"csrf_token": token}).status_code == 404
