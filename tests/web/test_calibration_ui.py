@@ -495,3 +495,35 @@ def test_admin_deletes_a_setup_recordings_keep_calibration(
     assert db.get(Recording, rec.id).camera_setup_id is None
     assert db.query(AuditEvent).filter_by(action="delete", object_type="camera_setup").count() == 1
     assert client.post("/camera-setups/999/delete", data={"csrf_token": token}).status_code == 404
+
+
+@pytest.mark.slow
+def test_manual_corners_rescored_by_a_real_worker(
+    web_env: dict[str, str],
+    auth: Any,
+    client: Any,
+    db: Any,
+    analysed: Analysed,
+    active_reference: Any,
+    start_worker: Any,
+) -> None:
+    """The re-scoring job goes through Redis to a real Celery worker after the commit."""
+    import time
+
+    from .conftest import purge_queues
+
+    purge_queues(web_env)
+    start_worker("calib")
+    token = auth.login()
+    rid = analysed.rec.id
+    assert db.query(Score).count() == 0
+    assert _post_corners(client, rid, token, analysed.scene.corners_px).status_code == 303
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        db.expire_all()
+        if db.query(Score).filter_by(recording_id=rid).count():
+            break
+        time.sleep(0.5)
+    score = db.query(Score).filter_by(recording_id=rid).one()
+    assert score.reference_version == "R-SYN-TEST" and score.scorable
+    assert 'id="score-value"' in client.get(f"/recordings/{rid}").text
