@@ -24,6 +24,10 @@ def write_synthetic(folder: Path, pitch: float) -> Analysis:
     result = Analysis(info, pose, angles, Calibration(None), [], collect_warnings(
         pose, angles, Calibration(None)), "synthetic 0")  # fmt: skip
     artifacts.write_analysis(result, folder, extra={"synthetic": True})
+    summary = artifacts.read_summary(folder)
+    summary["warnings"].append("Synthetic recording (a warning recalibrate does not own)")
+    summary.pop("schema")
+    artifacts.write_summary(folder / artifacts.SUMMARY_JSON, summary)
     return result
 
 
@@ -52,4 +56,5 @@ def test_recalibrate_fixes_the_trunk_and_only_the_trunk(tmp_path: Path) -> None:
     assert summary["calibration"]["calibrated"] is True
     assert summary["angles"]["trunk"]["median"] == 0.0
     assert not any("Uncalibrated" in w for w in summary["warnings"])
+    assert any(w.startswith("Synthetic recording") for w in summary["warnings"])
     assert summary["synthetic"] is True  # everything else is kept

@@ -244,19 +244,32 @@ def analyze(
     )
 
 
+UNCALIBRATED = "Uncalibrated:"
+LOW_CONFIDENCE = "Low-confidence calibration"
+
+
+def calibration_warning(angles: Angles, calibration: Calibration) -> str | None:
+    """The warning about the calibration applied, if any (starts with one of the prefixes
+    UNCALIBRATED / LOW_CONFIDENCE, so it can be replaced after a re-calibration)."""
+    if not angles.calibrated:
+        return (
+            f"{UNCALIBRATED} camera pitch unknown, so the trunk angle is relative to the camera, "
+            "not to gravity. Calibrate by hand on the box corners."
+        )
+    if calibration.confidence < 0.5:
+        return (
+            f"{LOW_CONFIDENCE} ({calibration.method}, {calibration.confidence:.2f}); "
+            "check the box outline or calibrate by hand."
+        )
+    return None
+
+
 def collect_warnings(pose: PoseSequence, angles: Angles, calibration: Calibration) -> list[str]:
     """Plain-language warnings a therapist should see next to the result."""
     warnings: list[str] = []
-    if not angles.calibrated:
-        warnings.append(
-            "Uncalibrated: camera pitch unknown, so the trunk angle is relative to the camera, "
-            "not to gravity."
-        )
-    elif calibration.confidence < 0.5:
-        warnings.append(
-            f"Low-confidence calibration ({calibration.method}, {calibration.confidence:.2f}); "
-            "check the box outline or calibrate by hand."
-        )
+    cal_warning = calibration_warning(angles, calibration)
+    if cal_warning:
+        warnings.append(cal_warning)
     frac = float(angles.valid.mean()) if len(angles.valid) else 0.0
     if frac < 0.5:
         warnings.append(

@@ -202,7 +202,7 @@ def recalibrate(folder: str | Path, calibration: Any, params: Any = None) -> Ang
         params: ``kinematics.KinematicsParams``; defaults when None.
     """
     from worker.pipeline import render
-    from worker.pipeline.analysis import collect_warnings
+    from worker.pipeline.analysis import LOW_CONFIDENCE, UNCALIBRATED, calibration_warning
     from worker.pipeline.kinematics import compute_angles
 
     folder = Path(folder)
@@ -216,7 +216,12 @@ def recalibrate(folder: str | Path, calibration: Any, params: Any = None) -> Ang
     summary["calibration"] = _calibration_block(calibration, angles)
     summary["frames"] = _frames_block(angles)
     summary["angles"] = angle_stats(angles)
-    summary["warnings"] = collect_warnings(pose, angles, calibration)
+    # Only the calibration warning changes; the others (tracking, synthetic...) stay.
+    kept = [
+        w for w in summary.get("warnings", []) if not w.startswith((UNCALIBRATED, LOW_CONFIDENCE))
+    ]
+    new = calibration_warning(angles, calibration)
+    summary["warnings"] = ([new] if new else []) + kept
     write_summary(folder / SUMMARY_JSON, summary)
     return angles
 
