@@ -26,6 +26,11 @@ class Settings(BaseSettings):
     min_video_seconds: float = 3.0
     pose_backend: str = "mediapipe"
     pose_workers: int = 0  # 1 = decode in the models' thread (no decode-ahead; for debugging)
+    # GPU pose backend (SAM 3D Body): weights from local paths, never downloaded.
+    sam3d_body_checkpoint: Path | None = None
+    sam3d_body_mhr_path: Path | None = None
+    sam3d_body_detector_path: Path | None = None
+    gpu_device: str = "cuda"
     var_dir: Path = Path("var")
 
     # Web
@@ -120,6 +125,33 @@ class Settings(BaseSettings):
     @property
     def max_upload_bytes(self) -> int:
         return self.max_upload_mb * 1024 * 1024
+
+    def pose_backend_options(self) -> tuple[tuple[str, Any], ...]:
+        """Constructor options of the configured pose backend (``pose.base.create_estimator``)."""
+        per_backend: dict[str, dict[str, Any]] = {
+            "sam3d_body": {
+                "checkpoint_path": self.sam3d_body_checkpoint,
+                "mhr_path": self.sam3d_body_mhr_path,
+                "detector_path": self.sam3d_body_detector_path,
+                "device": self.gpu_device,
+            },
+        }
+        return tuple(sorted(per_backend.get(self.pose_backend, {}).items()))
+
+    def analysis_params(self, backend: str | None = None, workers: int | None = None) -> Any:
+        """``worker.pipeline.analysis.AnalysisParams`` from these settings (CLI and worker)."""
+        from worker.pipeline.analysis import AnalysisParams
+        from worker.pipeline.video import VideoParams
+
+        chosen = self if backend is None else self.model_copy(update={"pose_backend": backend})
+        return AnalysisParams(
+            video=VideoParams(
+                min_duration_s=self.min_video_seconds, max_duration_s=self.max_video_seconds
+            ),
+            backend=chosen.pose_backend,
+            backend_options=chosen.pose_backend_options(),
+            workers=self.pose_workers if workers is None else workers,
+        )
 
     def queue(self, name: str) -> str:
         return f"{self.queue_prefix}{name}"

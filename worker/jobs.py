@@ -77,15 +77,7 @@ class ProgressWriter:
 
 
 def _analysis_params() -> Any:
-    from worker.pipeline.analysis import AnalysisParams
-    from worker.pipeline.video import VideoParams
-
-    s = get_settings()
-    return AnalysisParams(
-        video=VideoParams(min_duration_s=s.min_video_seconds, max_duration_s=s.max_video_seconds),
-        backend=s.pose_backend,
-        workers=s.pose_workers,
-    )
+    return get_settings().analysis_params()
 
 
 def calibrate(path: Path, info: Any, setup: Any = None) -> Any:

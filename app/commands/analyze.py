@@ -26,15 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def analysis_params(args: argparse.Namespace) -> AnalysisParams:
-    from worker.pipeline.analysis import AnalysisParams
-    from worker.pipeline.video import VideoParams
-
-    s = get_settings()
-    return AnalysisParams(
-        video=VideoParams(min_duration_s=s.min_video_seconds, max_duration_s=s.max_video_seconds),
-        backend=args.backend or s.pose_backend,
-        workers=s.pose_workers if args.workers is None else args.workers,
-    )
+    params: AnalysisParams = get_settings().analysis_params(args.backend, args.workers)
+    return params
 
 
 def run(args: argparse.Namespace) -> int:

@@ -90,3 +90,13 @@ def test_analyze_writes_the_documented_folder(media_dir: Path, tmp_path: Path) -
     assert len(list((out / "overlays").glob("*.png"))) >= 3
     assert (out / "angles.png").stat().st_size > 10_000
     assert "100%" in proc.stderr  # the progress bar ran to the end
+
+
+def test_gpu_backend_without_its_package_is_one_clear_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    clip = make_clip(tmp_path / "c.mp4", duration_s=3.5)
+    monkeypatch.setenv("BBT_POSE_BACKEND", "sam3d_body")
+    monkeypatch.setenv("BBT_SAM3D_BODY_CHECKPOINT", str(tmp_path / "missing.ckpt"))
+    proc = bbt("analyze", str(clip), "--hand", "right", "--pitch", "0")
+    assert_one_line_error(proc, "SAM 3D Body")
