@@ -89,7 +89,7 @@ def calibrate(path: Path, info: Any, setup: Any = None) -> Any:
     from worker.pipeline.analysis import Calibration as Cal
 
     try:
-        from worker.pipeline.calibration import calibrate_video
+        from worker.pipeline.calibration import calibrate_automatically, calibrate_video
     except ImportError:
         return Cal(pitch_deg=None)
     if setup is not None:
@@ -99,7 +99,7 @@ def calibrate(path: Path, info: Any, setup: Any = None) -> Any:
             log.warning("camera setup not applicable (%s); calibrating automatically",
                         type(exc).__name__)  # fmt: skip
     try:
-        return calibrate_video(path, info, "auto")
+        return calibrate_automatically(path, info)
     except Exception as exc:  # calibration failing must not lose the recording
         log.warning("calibration failed (%s); continuing uncalibrated", type(exc).__name__)
         return Cal(pitch_deg=None)

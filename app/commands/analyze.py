@@ -64,31 +64,20 @@ def run(args: argparse.Namespace) -> int:
 
 
 def resolve_calibration(args: argparse.Namespace) -> Calibration:
-    """--pitch wins; otherwise the automatic box calibration, uncalibrated if that fails.
-
-    A failed or low-confidence automatic calibration falls back to uncalibrated (pitch 0,
-    flagged) with a warning on stderr, so the analysis still runs.
+    """--pitch wins; otherwise the automatic calibration (the box, then a printed marker),
+    uncalibrated if that fails. As in the web app, a low-confidence result is applied and
+    flagged (summary.json warns; calibrate by hand with ``bbt calibrate --method corners``).
     """
     from worker.pipeline.analysis import Calibration
 
     if args.pitch is not None:
         return Calibration(pitch_deg=args.pitch, roll_deg=args.roll, method="given", confidence=1.0)
-    from worker.pipeline.calibration import CalibrationParams, calibrate_video
+    from worker.pipeline.calibration import calibrate_automatically
     from worker.pipeline.errors import CalibrationError
 
-    params = CalibrationParams()
     try:
-        cal = calibrate_video(args.video, method="auto", params=params)
+        cal: Calibration = calibrate_automatically(args.video)
     except CalibrationError as exc:
         print(f"warning: automatic calibration failed: {exc.reason}", file=sys.stderr)
         return Calibration(pitch_deg=None, details={"auto_error": exc.reason})
-    if cal.confidence < params.min_confidence:
-        print(
-            f"warning: automatic calibration has low confidence ({cal.confidence:.2f}, pitch "
-            f"{cal.pitch_deg:.1f}°); running uncalibrated. Calibrate by hand with "
-            "`bbt calibrate --method corners` and pass --pitch/--roll.",
-            file=sys.stderr,
-        )
-        auto = {"pitch_deg": cal.pitch_deg, "confidence": cal.confidence}
-        return Calibration(pitch_deg=None, details={"auto": auto})
     return cal

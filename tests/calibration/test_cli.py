@@ -107,3 +107,12 @@ def test_corners_on_a_chosen_video_frame(scene_files, capsys) -> None:
     assert out["pitch_deg"] == pytest.approx(scene.camera.pitch_deg, abs=0.2)
     assert main([*args[:-1], "100000"]) == 2
     assert "no frame" in capsys.readouterr().err
+
+
+def test_automatic_calibration_falls_back_to_the_marker(media_dir: Path) -> None:
+    """The real ArUco clip has no BBT box: the box method fails, the marker method answers."""
+    from worker.pipeline.calibration import calibrate_automatically
+
+    cal = calibrate_automatically(media_dir / "seated_reach_grasp_cube_aruco.mp4")
+    assert cal.method == "marker"
+    assert 45.0 <= cal.pitch_deg <= 62.0  # camera tilted steeply down at the table

@@ -427,3 +427,24 @@ def calibrate_video(
         else:
             frames = read_frames(path, info, params.sampling)
     return calibrate_frames(frames, method, params, **options)
+
+
+AUTOMATIC_METHODS = ("auto", "marker")  # the box first; a printed marker if the box is not found
+
+
+def calibrate_automatically(
+    path: str | Path, info: Any = None, params: CalibrationParams | None = None
+) -> Calibration:
+    """The calibration a recording gets when nobody chose one: each of AUTOMATIC_METHODS in
+    turn, the first that succeeds (a low-confidence result is returned, and flagged later).
+
+    Raises:
+        CalibrationError: with the box method's reason, when every method fails.
+    """
+    reasons: dict[str, str] = {}
+    for method in AUTOMATIC_METHODS:
+        try:
+            return calibrate_video(path, info, method, params)
+        except CalibrationError as exc:
+            reasons[method] = exc.reason
+    raise CalibrationError(reasons[AUTOMATIC_METHODS[0]])
