@@ -84,11 +84,10 @@ def test_rotation_flag_is_honoured(
 def test_chunks_match_the_whole(clip: Path) -> None:
     info = video.probe(clip)
     whole = [(f.index, f.source_time_s) for f in video.iter_frames(clip, info)]
-    t0 = video.stream_t0(clip)
     parts = [
         (f.index, f.source_time_s)
         for start, stop in ((0, 30), (30, 61), (61, None))
-        for f in video.iter_frames(clip, info, start_index=start, stop_index=stop, t0=t0)
+        for f in video.iter_frames(clip, info, start_index=start, stop_index=stop)
     ]
     assert parts == whole
 

@@ -211,8 +211,9 @@ def iter_frames(
 ) -> Iterator[Frame]:
     """Stream resampled RGB frames ``start_index <= k < stop_index``.
 
-    Seeks to the keyframe before the chunk start, so chunks of one video can be decoded in
-    parallel processes. Memory is two decoded frames, whatever the video's length.
+    Seeks to the keyframe before ``start_index``, so one frame or a range (calibration's
+    sampled frames) is read without decoding from the start. Memory is two decoded frames,
+    whatever the video's length.
 
     Args:
         path: the recording.
@@ -306,15 +307,6 @@ def first_timestamp(container: av.container.InputContainer, stream: av.video.Vid
     t0 = float(first.time or 0.0)
     container.seek(0, stream=stream)
     return t0
-
-
-def stream_t0(path: str | Path) -> float:
-    """The first frame's timestamp (s), for splitting one video into parallel chunks."""
-    container = _open(Path(path))
-    try:
-        return first_timestamp(container, container.streams.video[0])
-    finally:
-        container.close()
 
 
 def _to_rgb(frame: av.VideoFrame, rotation_deg: int, scale: float = 1.0) -> np.ndarray:
