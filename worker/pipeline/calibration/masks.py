@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from worker.pipeline.errors import CalibrationError
+from worker.pipeline.registry import Registry
 
 log = logging.getLogger(__name__)
 
@@ -32,33 +33,18 @@ class BoxSegmenter(Protocol):
 
 
 SegmenterFactory = Callable[..., BoxSegmenter]
-_SEGMENTERS: dict[str, SegmenterFactory] = {}
 
 
-def register_segmenter(name: str, factory: SegmenterFactory) -> None:
-    """Make ``create_segmenter(name)`` build ``factory(**options)``."""
-    _SEGMENTERS[name] = factory
+def _load_builtins() -> None:
+    from worker.pipeline import calibration
+
+    calibration._load_builtins()
 
 
-def available_segmenters() -> list[str]:
-    from worker.pipeline.calibration import _load_builtins
-
-    _load_builtins()
-    return sorted(_SEGMENTERS)
-
-
-def create_segmenter(name: str, **options: object) -> BoxSegmenter:
-    """Build the named segmenter. Raises CalibrationError for an unknown name."""
-    from worker.pipeline.calibration import _load_builtins
-
-    _load_builtins()
-    try:
-        factory = _SEGMENTERS[name]
-    except KeyError:
-        raise CalibrationError(
-            f"Unknown box segmenter {name!r}; available: {', '.join(sorted(_SEGMENTERS))}."
-        ) from None
-    return factory(**options)
+SEGMENTERS: Registry[BoxSegmenter] = Registry("box segmenter", CalibrationError, _load_builtins)
+register_segmenter = SEGMENTERS.register
+available_segmenters = SEGMENTERS.names
+create_segmenter = SEGMENTERS.create
 
 
 @dataclass(frozen=True)

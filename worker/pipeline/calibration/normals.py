@@ -21,6 +21,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from worker.pipeline.errors import CalibrationError
+from worker.pipeline.registry import Registry
 
 EPS = 1e-9
 
@@ -61,33 +62,18 @@ class PointMapSource(Protocol):
 
 
 PointMapFactory = Callable[..., PointMapSource]
-_SOURCES: dict[str, PointMapFactory] = {}
 
 
-def register_point_map_source(name: str, factory: PointMapFactory) -> None:
-    """Make ``create_point_map_source(name)`` build ``factory(**options)``."""
-    _SOURCES[name] = factory
+def _load_builtins() -> None:
+    from worker.pipeline import calibration
+
+    calibration._load_builtins()
 
 
-def available_point_map_sources() -> list[str]:
-    from worker.pipeline.calibration import _load_builtins
-
-    _load_builtins()
-    return sorted(_SOURCES)
-
-
-def create_point_map_source(name: str, **options: object) -> PointMapSource:
-    """Build the named point-map source. Raises CalibrationError for an unknown name."""
-    from worker.pipeline.calibration import _load_builtins
-
-    _load_builtins()
-    try:
-        factory = _SOURCES[name]
-    except KeyError:
-        raise CalibrationError(
-            f"Unknown point-map source {name!r}; available: {', '.join(sorted(_SOURCES))}."
-        ) from None
-    return factory(**options)
+SOURCES: Registry[PointMapSource] = Registry("point-map source", CalibrationError, _load_builtins)
+register_point_map_source = SOURCES.register
+available_point_map_sources = SOURCES.names
+create_point_map_source = SOURCES.create
 
 
 def surface_normals(points: np.ndarray) -> np.ndarray:

@@ -15,6 +15,7 @@ from typing import Literal, Protocol
 import numpy as np
 
 from worker.pipeline.errors import BackendUnavailableError
+from worker.pipeline.registry import Registry
 
 Hand = Literal["left", "right"]
 
@@ -174,36 +175,24 @@ class PoseEstimator(Protocol):
 
 
 PoseFactory = Callable[..., PoseEstimator]
-_REGISTRY: dict[str, PoseFactory] = {}
+
+
+def _load_builtin_backends() -> None:
+    # Importing the modules registers them; the heavy libraries inside load lazily.
+    from worker.pipeline.pose import mediapipe_backend, sam3d_body  # noqa: F401
+
+
+BACKENDS: Registry[PoseEstimator] = Registry(
+    "pose backend", BackendUnavailableError, _load_builtin_backends
+)
+available_backends = BACKENDS.names
+create_estimator = BACKENDS.create
 
 
 def register(name: str) -> Callable[[PoseFactory], PoseFactory]:
     """Decorator: make a backend constructible by name (``create_estimator(name)``)."""
 
     def deco(factory: PoseFactory) -> PoseFactory:
-        _REGISTRY[name] = factory
-        return factory
+        return BACKENDS.register(name, factory)
 
     return deco
-
-
-def available_backends() -> list[str]:
-    _load_builtin_backends()
-    return sorted(_REGISTRY)
-
-
-def create_estimator(name: str, **options: object) -> PoseEstimator:
-    """Build the named backend. Raises BackendUnavailableError for an unknown name."""
-    _load_builtin_backends()
-    try:
-        factory = _REGISTRY[name]
-    except KeyError:
-        raise BackendUnavailableError(
-            f"Unknown pose backend {name!r}; available: {', '.join(sorted(_REGISTRY))}."
-        ) from None
-    return factory(**options)
-
-
-def _load_builtin_backends() -> None:
-    # Importing the modules registers them; the heavy libraries inside load lazily.
-    from worker.pipeline.pose import mediapipe_backend, sam3d_body  # noqa: F401
