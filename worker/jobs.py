@@ -94,7 +94,7 @@ def calibrate(path: Path, info: Any, setup: Any = None) -> Any:
         return Cal(pitch_deg=None)
     if setup is not None:
         try:
-            return with_horizon(calibrate_video(path, info, "setup", setup=setup), setup)
+            return calibrate_video(path, info, "setup", setup=setup)
         except Exception as exc:
             log.warning("camera setup not applicable (%s); calibrating automatically",
                         type(exc).__name__)  # fmt: skip
@@ -103,28 +103,6 @@ def calibrate(path: Path, info: Any, setup: Any = None) -> Any:
     except Exception as exc:  # calibration failing must not lose the recording
         log.warning("calibration failed (%s); continuing uncalibrated", type(exc).__name__)
         return Cal(pitch_deg=None)
-
-
-DEFAULT_HFOV_DEG = 65.0  # the corners method's prior when nothing else is known
-
-
-def with_horizon(cal: Any, setup: Any) -> Any:
-    """A setup's calibration plus the horizon line in image pixels, for the page's overlay."""
-    import math
-    from dataclasses import replace
-
-    from worker.pipeline.calibration import horizon_line
-
-    size = cal.details.get("image_size")
-    if cal.pitch_deg is None or not size:
-        return cal
-    w, h = int(size[0]), int(size[1])
-    focal = (w / 2) / math.tan(math.radians(DEFAULT_HFOV_DEG) / 2)
-    if setup.focal_px and setup.image_size:
-        focal = float(setup.focal_px) * w / float(setup.image_size[0])
-    details = {**cal.details, "image_size": [w, h], "focal_px": round(focal, 1),
-               "horizon_px": horizon_line(cal.pitch_deg, cal.roll_deg, focal, (w, h))}  # fmt: skip
-    return replace(cal, details=details)
 
 
 def camera_setup_of(row: CameraSetup | None) -> Any:

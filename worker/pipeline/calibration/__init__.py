@@ -182,6 +182,7 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
     """
     import cv2
 
+    from worker.pipeline.calibration.geometry import focal_from_hfov
     from worker.pipeline.calibration.masks import ConsensusParams, consensus, create_segmenter
     from worker.pipeline.calibration.normals import create_point_map_source, estimate_pitch
 
@@ -216,7 +217,7 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
         confidence *= 0.5  # the box runs out of the frame: fewer edges constrain the fit
     if area_frac > 0.6:
         confidence = 0.0  # "box" fills the frame: the table or the wall was taken for it
-    focal = float(pm.details.get("focal_px", (w / 2) / math.tan(math.radians(32.5))))
+    focal = float(pm.details.get("focal_px", focal_from_hfov(w)))
     outline = pm.details.get("box_corners_px")
     details = {
         "best_frame": int(index),

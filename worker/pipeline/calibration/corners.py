@@ -16,7 +16,12 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from worker.pipeline.calibration.geometry import BOX_LENGTH_M, BOX_WIDTH_M, intrinsics
+from worker.pipeline.calibration.geometry import (
+    BOX_LENGTH_M,
+    BOX_WIDTH_M,
+    focal_from_hfov,
+    intrinsics,
+)
 from worker.pipeline.calibration.normals import pitch_roll_from_up
 from worker.pipeline.errors import CalibrationError
 
@@ -129,14 +134,14 @@ def calibrate_corners(
     params = params or CornersParams()
     quad = order_corners(corners_px)
     w, _ = size
-    lo, hi = ((w / 2) / math.tan(math.radians(a) / 2) for a in params.hfov_range_deg[::-1])
+    lo, hi = (focal_from_hfov(w, a) for a in params.hfov_range_deg[::-1])
     source = "given"
     if focal_px is None:
         est = focal_from_rectangle(quad, size)
         if est is not None and lo <= est <= hi:
             focal_px, source = est, "rectangle"
         else:
-            focal_px = (w / 2) / math.tan(math.radians(params.hfov_prior_deg) / 2)
+            focal_px = focal_from_hfov(w, params.hfov_prior_deg)
             source = "prior"
     K = intrinsics(focal_px, size)
     ok, rvec, tvec = cv2.solvePnP(RIM_OBJECT, quad, K, np.zeros(4), flags=cv2.SOLVEPNP_IPPE)

@@ -44,6 +44,14 @@ FLOOR_HEIGHT_M = 0.01
 # The box model
 
 
+DEFAULT_HFOV_DEG = 65.0  # a phone's main camera, when nothing better is known
+
+
+def focal_from_hfov(width_px: float, hfov_deg: float = DEFAULT_HFOV_DEG) -> float:
+    """Focal length (px) of a pinhole camera ``width_px`` wide with this horizontal view angle."""
+    return (width_px / 2) / math.tan(math.radians(hfov_deg) / 2)
+
+
 def intrinsics(focal_px: float, size: tuple[int, int]) -> np.ndarray:
     """(3, 3) pinhole matrix, principal point at the centre of an image of ``size`` (w, h)."""
     w, h = size
@@ -422,7 +430,7 @@ def fit_box(
     if weight is not None:
         wmap = cv2.resize(np.asarray(weight, np.float32), (ws, hs), interpolation=cv2.INTER_AREA)
         wmap = wmap[roi[1] : roi[3], roi[0] : roi[2]]
-    f0 = params.focal_px or (w / 2) / math.tan(math.radians(params.hfov_prior_deg) / 2)
+    f0 = params.focal_px or focal_from_hfov(w, params.hfov_prior_deg)
     small_size = (ws, hs)
     sx, sy = ws / w, hs / h
 

@@ -13,7 +13,6 @@ read off in the ``kinematics.camera_to_world`` convention.
 from __future__ import annotations
 
 import logging
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -21,7 +20,7 @@ from typing import Literal
 import cv2
 import numpy as np
 
-from worker.pipeline.calibration.geometry import intrinsics
+from worker.pipeline.calibration.geometry import focal_from_hfov, intrinsics
 from worker.pipeline.calibration.normals import pitch_roll_from_up
 from worker.pipeline.errors import CalibrationError
 
@@ -170,7 +169,7 @@ def marker_calibration(
     ref = next(c for _, i, c in found if i == marker_id)
     pooled = np.median(np.stack([_align(ref, c) for _, _, c in found]), axis=0)
     w, _ = size
-    focal = params.focal_px or (w / 2) / math.tan(math.radians(params.hfov_prior_deg) / 2)
+    focal = params.focal_px or focal_from_hfov(w, params.hfov_prior_deg)
     K = intrinsics(focal, size)
     half = 0.5
     obj = np.array([[-half, half, 0], [half, half, 0], [half, -half, 0], [-half, -half, 0]], float)

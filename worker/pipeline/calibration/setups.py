@@ -83,8 +83,18 @@ def setup_to_calibration(setup: CameraSetup, size: tuple[int, int] | None = None
             )
     details: dict[str, Any] = {"setup": setup.name, "setup_method": setup.method,
                                "setup_created": setup.created}  # fmt: skip
-    if setup.image_size is not None:
-        details["image_size"] = list(setup.image_size)
+    size = size or setup.image_size
+    if size is not None:
+        # The horizon for the page's overlay, with the setup's focal length scaled to this frame.
+        from worker.pipeline.calibration import horizon_line
+        from worker.pipeline.calibration.geometry import focal_from_hfov
+
+        w, h = int(size[0]), int(size[1])
+        focal = focal_from_hfov(w)
+        if setup.focal_px and setup.image_size:
+            focal = float(setup.focal_px) * w / float(setup.image_size[0])
+        horizon = horizon_line(setup.pitch_deg, setup.roll_deg, focal, (w, h))
+        details |= {"image_size": [w, h], "focal_px": round(focal, 1), "horizon_px": horizon}
     return Calibration(setup.pitch_deg, setup.roll_deg, "setup", setup.confidence, details)
 
 
