@@ -22,8 +22,7 @@ from worker.pipeline import video
 from worker.pipeline.calibration import calibrate_video
 from worker.pipeline.calibration.scenes import SceneParams, paint_arm, render_scene
 from worker.pipeline.pose.base import create_estimator
-
-FPS = 22.0
+from worker.pipeline.video import TIMELINE_FPS
 
 
 def make_clip(path: Path, seconds: float, seed: int) -> tuple[float, float]:
@@ -31,8 +30,8 @@ def make_clip(path: Path, seconds: float, seed: int) -> tuple[float, float]:
     scene = render_scene(seed, SceneParams(size=(1920, 1080), occluders=False))
     base = scene.frames[0]
     rng = np.random.default_rng(seed)
-    out = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), FPS, (1920, 1080))
-    n = round(seconds * FPS)
+    out = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), TIMELINE_FPS, (1920, 1080))
+    n = round(seconds * TIMELINE_FPS)
     for k in range(n):
         img = base.copy()
         paint_arm(img, scene.corners_px, rng, phase=2 * np.pi * k / 44)

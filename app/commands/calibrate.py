@@ -10,10 +10,10 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from worker.pipeline.analysis import Calibration
+    from worker.pipeline.camera import Calibration
 
 
 def _corners(text: str) -> list[float]:
@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.source.is_file():
         raise FileNotFoundError(f"{args.source} does not exist")
-    options: dict[str, object] = {
+    options: dict[str, Any] = {
         "corners": {"corners": args.corners},
         "marker": {"marker_id": args.marker_id, "dictionary": args.marker_dict,
                    "placement": args.marker_on},

@@ -15,7 +15,7 @@ from worker.pipeline.calibration.backends.sam3d_objects import (
 )
 from worker.pipeline.calibration.backends.segman import SegmanSegmenter
 from worker.pipeline.calibration.masks import available_segmenters
-from worker.pipeline.calibration.normals import available_point_map_sources
+from worker.pipeline.calibration.pointmap import available_point_map_sources
 from worker.pipeline.errors import BackendUnavailableError, CalibrationError
 
 
@@ -105,7 +105,7 @@ def test_sam3d_glue_with_a_fake_model() -> None:
 
     from worker.pipeline.calibration import CalibrationParams
     from worker.pipeline.calibration.masks import register_segmenter
-    from worker.pipeline.calibration.normals import register_point_map_source
+    from worker.pipeline.calibration.pointmap import register_point_map_source
 
     register_segmenter("fake_for_test", FakeSegmenter)
     register_point_map_source("sam3d_fake_for_test", lambda: Sam3dObjectsPointMap(inference=fake))

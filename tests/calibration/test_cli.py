@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -11,7 +10,6 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from app.commands.analyze import resolve_calibration
 from worker.pipeline.calibration import SamplingParams, calibrate_video, sample_indices
 from worker.pipeline.calibration.scenes import SceneParams, render_scene
 
@@ -85,15 +83,17 @@ def test_sampling_is_bounded() -> None:
     assert len(sample_indices(2.0, SamplingParams())) == 10
 
 
-def test_analyze_falls_back_to_uncalibrated(scene_files, tmp_path: Path, capsys) -> None:
-    ok = resolve_calibration(argparse.Namespace(pitch=None, roll=0.0, video=scene_files["mp4"]))
+def test_analysis_falls_back_to_uncalibrated_with_the_reason(scene_files, tmp_path: Path) -> None:
+    """The calibration stage of ``bbt analyze`` and the worker (one function for both)."""
+    from worker.pipeline.analyze_file import calibrate
+
+    ok = calibrate(scene_files["mp4"])
     assert ok.method == "auto" and ok.pitch_deg is not None
     blank = tmp_path / "blank.png"
     cv2.imwrite(str(blank), np.full((200, 300, 3), 90, np.uint8))
-    cal = resolve_calibration(argparse.Namespace(pitch=None, roll=0.0, video=blank))
-    assert cal.pitch_deg is None and "calibration" in capsys.readouterr().err
-    given = resolve_calibration(argparse.Namespace(pitch=12.0, roll=1.0, video=blank))
-    assert (given.pitch_deg, given.method) == (12.0, "given")
+    cal = calibrate(blank)
+    assert cal.pitch_deg is None and cal.method == "uncalibrated"
+    assert "box" in cal.details["auto_error"].lower()  # the box method's reason is kept
 
 
 def test_corners_on_a_chosen_video_frame(scene_files, capsys) -> None:

@@ -71,7 +71,7 @@ def test_real_aruco_clip_recovers_the_table_plane(media_dir) -> None:
 
 def test_synthetic_marker_on_box_front() -> None:
     """A 7 cm marker stuck upright on the front face (720p): its "up" edge gives pitch, roll."""
-    from worker.pipeline.calibration.geometry import BOX_HEIGHT_M, BOX_WIDTH_M, box_axes
+    from worker.pipeline.calibration.box import BOX_HEIGHT_M, BOX_WIDTH_M, box_axes
 
     scene = render_scene(17, SceneParams(size=(1280, 720), occluders=False))
     cam = scene.camera

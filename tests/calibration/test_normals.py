@@ -12,8 +12,8 @@ from worker.pipeline.calibration.normals import (
     surface_normals,
     up_vector,
 )
+from worker.pipeline.camera import camera_to_world
 from worker.pipeline.errors import CalibrationError
-from worker.pipeline.kinematics import camera_to_world
 
 
 def plane_point_map(normal: np.ndarray, h: int = 30, w: int = 40, f: float = 50.0) -> np.ndarray:

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from worker.pipeline.calibration import calibrate_frames
-from worker.pipeline.calibration.geometry import fit_box
+from worker.pipeline.calibration.boxfit import fit_box
 from worker.pipeline.calibration.masks import ConsensusParams, consensus, create_segmenter, iou
 from worker.pipeline.calibration.scenes import SceneParams, render_scene
-from worker.pipeline.kinematics import camera_to_world
+from worker.pipeline.camera import camera_to_world
 
 log = logging.getLogger(__name__)
 SEEDS = range(5000, 5050)

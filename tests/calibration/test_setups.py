@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from worker.pipeline.analysis import Calibration
 from worker.pipeline.calibration import calibrate_frames
 from worker.pipeline.calibration.scenes import render_scene
 from worker.pipeline.calibration.setups import (
@@ -19,6 +18,7 @@ from worker.pipeline.calibration.setups import (
     setup_from_calibration,
     setup_to_calibration,
 )
+from worker.pipeline.camera import Calibration
 from worker.pipeline.errors import CalibrationError
 
 

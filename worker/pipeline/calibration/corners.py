@@ -4,7 +4,7 @@ The rim is a horizontal 53.7 × 25.4 cm rectangle. Its image gives the rim plane
 with the principal point at the image centre the focal length follows from the two orthogonality
 constraints of a rectangle (Zhang 2000) when it is not given, and a planar PnP (IPPE) gives the
 plane's normal, i.e. world "up", in camera axes (OpenCV: x right, y down, z forward). Pitch and
-roll are then read off in the ``kinematics.camera_to_world`` convention.
+roll are then read off in the ``camera.camera_to_world`` convention.
 """
 
 from __future__ import annotations
@@ -16,13 +16,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from worker.pipeline.calibration.geometry import (
-    BOX_LENGTH_M,
-    BOX_WIDTH_M,
-    focal_from_hfov,
-    intrinsics,
-)
+from worker.pipeline.calibration.box import BOX_LENGTH_M, BOX_WIDTH_M
 from worker.pipeline.calibration.normals import pitch_roll_from_up
+from worker.pipeline.camera import DEFAULT_HFOV_DEG, focal_from_hfov, intrinsics
 from worker.pipeline.errors import CalibrationError
 
 log = logging.getLogger(__name__)
@@ -43,7 +39,7 @@ class CornersParams:
         hfov_range_deg: a recovered focal outside this field-of-view range is not trusted.
     """
 
-    hfov_prior_deg: float = 65.0
+    hfov_prior_deg: float = DEFAULT_HFOV_DEG
     hfov_range_deg: tuple[float, float] = (35.0, 100.0)
 
 

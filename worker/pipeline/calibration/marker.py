@@ -7,7 +7,7 @@ every frame it was found in (per-corner median) and one planar PnP (IPPE, both s
 checked) gives the marker plane's normal in camera axes (OpenCV: x right, y down, z forward).
 A marker lying on the table has that normal = world "up"; one stuck upright on the box front
 has it horizontal, towards the camera, with its own "up" edge = world up. Pitch and roll are
-read off in the ``kinematics.camera_to_world`` convention.
+read off in the ``camera.camera_to_world`` convention.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from typing import Literal
 import cv2
 import numpy as np
 
-from worker.pipeline.calibration.geometry import focal_from_hfov, intrinsics
 from worker.pipeline.calibration.normals import pitch_roll_from_up
+from worker.pipeline.camera import DEFAULT_HFOV_DEG, focal_from_hfov, intrinsics
 from worker.pipeline.errors import CalibrationError
 
 log = logging.getLogger(__name__)
@@ -52,7 +52,7 @@ class MarkerParams:
     upscales: tuple[float, ...] = (3.0, 1.0)
     max_side_px: int = 2400
     focal_px: float | None = None
-    hfov_prior_deg: float = 65.0
+    hfov_prior_deg: float = DEFAULT_HFOV_DEG
     pitch_range_deg: tuple[float, float] = (-15.0, 89.0)
 
 

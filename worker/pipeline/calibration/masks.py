@@ -6,8 +6,9 @@ box, 2 rest of the box (including what a hand hides)}; M_box = M > 0.
 
 from __future__ import annotations
 
+import functools
 import logging
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -32,13 +33,13 @@ class BoxSegmenter(Protocol):
         ...
 
 
-SegmenterFactory = Callable[..., BoxSegmenter]
-
-
+@functools.cache
 def _load_builtins() -> None:
-    from worker.pipeline import calibration
+    from worker.pipeline.calibration.backends.segman import SegmanSegmenter
+    from worker.pipeline.calibration.wood import WoodColorSegmenter
 
-    calibration._load_builtins()
+    register_segmenter("wood_color", WoodColorSegmenter)
+    register_segmenter("segman", SegmanSegmenter)
 
 
 SEGMENTERS: Registry[BoxSegmenter] = Registry("box segmenter", CalibrationError, _load_builtins)

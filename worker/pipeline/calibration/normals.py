@@ -1,4 +1,4 @@
-"""Point map -> surface normals -> camera pitch (paper §2.2), and the PointMapSource Protocol.
+"""Point map -> surface normals -> camera pitch (paper §2.2).
 
 Camera frame (OpenCV, as everywhere in the pipeline): x right, y down, z forward. A point map
 P (H, W, 3) gives, at P[u, v] (u the row, v the column, as the paper indexes P ∈ R^{H×W×3}),
@@ -7,73 +7,20 @@ image grid, N = (Δv × Δu) / (‖Δv × Δu‖ + 1e-9) with Δu = P[u+1, v] �
 and Δv = P[u, v+1] − P[u, v] (along a row); for a surface facing the camera this is the normal
 pointing away from the camera (into the box's front face): the plane z = 1 gives (0, 0, 1).
 The per-pixel angle is θ = atan2(n_z, −n_y). For a camera pitched down by p
-(``kinematics.camera_to_world``) the front face's inward normal is (0, −sin p, cos p), so
+(``camera.camera_to_world``) the front face's inward normal is (0, −sin p, cos p), so
 θ = 90° − p and the camera pitch is p = 90° − median θ.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any, Protocol
 
 import numpy as np
 
+from worker.pipeline.camera import camera_to_world
 from worker.pipeline.errors import CalibrationError
-from worker.pipeline.registry import Registry
 
 EPS = 1e-9
-
-
-@dataclass(frozen=True)
-class PointMap:
-    """A point map for one frame.
-
-    Attributes:
-        points: (H, W, 3) camera-frame points (OpenCV axes); NaN where unknown.
-        front: (H, W) bool, the box's front-face pixels to take the median over.
-        confidence: in [0, 1], how much the source trusts its map.
-        details: JSON-serialisable extras (e.g. a fitted pose, focal length).
-        model_mask: (H, W) uint8 3-class mask the source itself sees (a fitted model), or None.
-    """
-
-    points: np.ndarray
-    front: np.ndarray
-    confidence: float = 1.0
-    details: dict[str, Any] = field(default_factory=dict)
-    model_mask: np.ndarray | None = None
-
-
-class PointMapSource(Protocol):
-    """Gives a point map for the best frame and the stabilised mask."""
-
-    name: str
-
-    def point_map(
-        self, rgb: np.ndarray, mask: np.ndarray, weight: np.ndarray | None = None
-    ) -> PointMap:
-        """(H, W, 3) uint8 RGB and (H, W) uint8 3-class mask -> PointMap.
-
-        ``weight`` (H, W) in [0, 1], optional: how far each mask pixel can be trusted (the
-        frames' agreement there); a source may ignore it.
-        """
-        ...
-
-
-PointMapFactory = Callable[..., PointMapSource]
-
-
-def _load_builtins() -> None:
-    from worker.pipeline import calibration
-
-    calibration._load_builtins()
-
-
-SOURCES: Registry[PointMapSource] = Registry("point-map source", CalibrationError, _load_builtins)
-register_point_map_source = SOURCES.register
-available_point_map_sources = SOURCES.names
-create_point_map_source = SOURCES.create
 
 
 def surface_normals(points: np.ndarray) -> np.ndarray:
@@ -153,8 +100,6 @@ def estimate_pitch(points: np.ndarray, front_mask: np.ndarray, roll_deg: float =
 
 def up_vector(pitch_deg: float, roll_deg: float) -> np.ndarray:
     """World "up" (0, −1, 0) in camera coordinates for a camera of this pitch and roll, (3,)."""
-    from worker.pipeline.kinematics import camera_to_world
-
     return camera_to_world(pitch_deg, roll_deg).T @ np.array([0.0, -1.0, 0.0])
 
 

@@ -1,24 +1,73 @@
-"""Draw a calibration over its frame so that a therapist can check it at a glance.
+"""The calibration overlay: what a therapist checks a calibration by, at a glance.
 
-The box outline (the fitted or clicked top rim) and the horizon come from
-``Calibration.details`` (image pixels); a wrong pitch shows as an outline off the box's rim and
-a horizon that is not level with the room.
+Every method stores the overlay in ``Calibration.details`` (JSON, image pixels):
+``image_size`` [w, h], ``focal_px``, ``horizon_px`` (two points of the horizon line, or empty)
+and ``box_corners_px`` (the fitted or clicked top rim, or empty); the marker method adds
+``marker_corners_px``. ``draw_calibration`` paints them over the frame: a wrong pitch shows as
+an outline off the box's rim and a horizon that is not level with the room.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 
-from worker.pipeline.analysis import Calibration
+from worker.pipeline.calibration.normals import up_vector
+from worker.pipeline.camera import Calibration, intrinsics
 
 OUTLINE_RGB = (0, 220, 255)
 HORIZON_RGB = (255, 200, 0)
 
 
-def draw_overlay(rgb: np.ndarray, cal: Calibration) -> np.ndarray:
+def horizon_line(
+    pitch_deg: float, roll_deg: float, focal_px: float, size: tuple[int, int]
+) -> list[list[float]]:
+    """The horizon (vanishing line of horizontal planes) as two image points [[x, y], [x, y]].
+
+    Args:
+        pitch_deg, roll_deg: camera orientation, degrees (``camera`` convention).
+        focal_px: focal length, pixels; the principal point is the image centre.
+        size: (width, height) pixels.
+
+    Returns:
+        The line l = K^-T · up_cam at x = 0 and x = w − 1, pixels rounded to 0.1 (the points may
+        lie outside the image when the camera looks steeply down); empty when it is vertical.
+    """
+    w, _ = size
+    line = np.linalg.inv(intrinsics(focal_px, size)).T @ up_vector(pitch_deg, roll_deg)
+    a, b, c = line
+    if abs(b) < 1e-12:
+        return []
+    return [[0.0, round(float(-c / b), 1)], [float(w - 1), round(float(-(a * (w - 1) + c) / b), 1)]]
+
+
+def overlay_details(
+    pitch_deg: float,
+    roll_deg: float,
+    focal_px: float,
+    size: tuple[int, int],
+    outline_px: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """The overlay entries of ``Calibration.details`` (see the module docstring).
+
+    Args:
+        pitch_deg, roll_deg: the calibration, degrees.
+        focal_px: focal length used, pixels.
+        size: (width, height) of the frame, pixels.
+        outline_px: (4, 2) top-rim corners, pixels, or None.
+    """
+    return {
+        "image_size": [int(size[0]), int(size[1])],
+        "focal_px": round(float(focal_px), 1),
+        "horizon_px": horizon_line(pitch_deg, roll_deg, focal_px, size),
+        "box_corners_px": [] if outline_px is None else np.round(outline_px, 1).tolist(),
+    }
+
+
+def draw_calibration(rgb: np.ndarray, cal: Calibration) -> np.ndarray:
     """A copy of ``rgb`` (H, W, 3) uint8 with the box outline, the horizon and a caption.
 
     Coordinates in ``cal.details`` refer to ``details["image_size"]``; they are scaled when the
@@ -53,7 +102,8 @@ def draw_overlay(rgb: np.ndarray, cal: Calibration) -> np.ndarray:
 
 
 def write_overlay(rgb: np.ndarray, cal: Calibration, path: str | Path) -> Path:
-    """Draw the overlay and save it as an image file (format from the suffix)."""
+    """Draw the overlay on ``rgb`` (H, W, 3) uint8 and save it as an image file (format from
+    the suffix); returns the path."""
     path = Path(path)
-    cv2.imwrite(str(path), cv2.cvtColor(draw_overlay(rgb, cal), cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(path), cv2.cvtColor(draw_calibration(rgb, cal), cv2.COLOR_RGB2BGR))
     return path

@@ -1,6 +1,6 @@
 """Synthetic Box and Block Test scenes with known camera pitch and roll (for tests and benches).
 
-The camera follows ``worker.pipeline.kinematics`` exactly: OpenCV camera axes (x right, y down,
+The camera follows ``worker.pipeline.camera`` exactly: OpenCV camera axes (x right, y down,
 z forward), world axes (x right, y down along gravity, z horizontal forward), and
 ``world = camera_to_world(pitch, roll) @ camera``. The table is the plane y = 0 (above it is
 y < 0); the box (53.7 × 25.4 × 8.5 cm, central partition 15.2 cm) stands on it, turned by a
@@ -12,23 +12,22 @@ box, occluders ignored) is exact. The patient's arm and hand are painted over th
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from worker.pipeline.calibration.geometry import (
+from worker.pipeline.calibration.box import (
     BOX_HEIGHT_M,
     BOX_LENGTH_M,
     BOX_WIDTH_M,
     FLOOR_HEIGHT_M,
+    box_axes,
     box_corners,
     box_faces,
-    intrinsics,
     ray_hits,
 )
-from worker.pipeline.kinematics import camera_to_world
+from worker.pipeline.camera import camera_to_world, focal_from_hfov, intrinsics
 
 _WOOD = ((196, 150, 100), (210, 170, 120), (185, 135, 85), (220, 180, 130), (175, 130, 90))
 _TABLES = ((235, 235, 230), (120, 120, 125), (40, 40, 45), (70, 110, 160), (80, 130, 90),
@@ -73,7 +72,7 @@ class Camera:
     """A pinhole camera in the world frame.
 
     Attributes:
-        pitch_deg, roll_deg: orientation (kinematics convention).
+        pitch_deg, roll_deg: orientation (``camera`` convention).
         focal_px: focal length (pixels); the principal point is the image centre.
         center: (3,) camera position in world metres.
         size: (width, height) pixels.
@@ -92,8 +91,7 @@ class Camera:
 
     @property
     def K(self) -> np.ndarray:  # noqa: N802 - the usual name of the intrinsic matrix
-        w, h = self.size
-        return intrinsics(self.focal_px, (w, h))
+        return intrinsics(self.focal_px, self.size)
 
     def project(self, points_world: np.ndarray) -> np.ndarray:
         """(N, 3) world metres -> (N, 2) pixels."""
@@ -141,7 +139,7 @@ def sample_camera(
         pitch = rng.uniform(*params.pitch_deg)
         roll = rng.uniform(*params.roll_deg)
         hfov = rng.uniform(*params.hfov_deg)
-        focal = (w / 2) / math.tan(math.radians(hfov) / 2)
+        focal = focal_from_hfov(w, hfov)
         u = rng.uniform(*params.box_u_frac) * w
         v = rng.uniform(*params.box_v_frac) * h
         rot = camera_to_world(pitch, roll)
@@ -234,8 +232,7 @@ def render_background(
 def _paint_cubes(
     rgb: np.ndarray, camera: Camera, yaw_deg: float, floor_hit: np.ndarray, rng: np.random.Generator
 ) -> None:
-    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
-    ex, ez = np.array([c, 0.0, -s]), np.array([s, 0.0, c])
+    ex, ez, _ = box_axes(yaw_deg)
     layer = np.zeros(rgb.shape, np.uint8)
     cover = np.zeros(rgb.shape[:2], np.uint8)
     for _ in range(int(rng.integers(10, 40))):
@@ -314,11 +311,3 @@ def render_scene(
             out = np.ascontiguousarray(cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1])
         frames.append(out)
     return Scene(frames, mask, camera, yaw, (0.0, 0.0, 0.0), corners_px)
-
-
-def iter_scenes(
-    seeds: range | list[int], params: SceneParams | None = None, n_frames: int = 1
-) -> Iterator[Scene]:
-    """Render scenes for each seed in turn."""
-    for s in seeds:
-        yield render_scene(s, params, n_frames)

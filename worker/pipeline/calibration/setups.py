@@ -4,31 +4,30 @@ A clinic that films every test from a fixed tripod calibrates once (by marker, b
 box corners, or automatically) and stores the result under a name. A later recording from that
 setup takes the stored pitch and roll; the frame size is checked so that a setup made in
 landscape is not applied to a portrait recording. Storage here is a small JSON file; the web app
-keeps the same fields in its database.
+keeps the same fields in its database (its ORM row is ``app.models.CameraSetup``; this is the
+pipeline's value, ``SavedSetup``).
 """
 
 from __future__ import annotations
 
 import json
-import logging
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from worker.pipeline.analysis import Calibration
+from worker.pipeline.calibration.overlay import horizon_line
+from worker.pipeline.camera import Calibration, focal_from_hfov
 from worker.pipeline.errors import CalibrationError
-
-log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class CameraSetup:
+class SavedSetup:
     """A named, stored camera orientation.
 
     Attributes:
         name: what the therapist calls it ("Room 2 tripod").
-        pitch_deg, roll_deg: the calibration (kinematics convention).
+        pitch_deg, roll_deg: the calibration (``camera`` convention).
         method: how it was measured ("corners", "marker", "auto").
         confidence: that calibration's confidence.
         image_size: (width, height) of the frames it was measured on, or None.
@@ -48,13 +47,13 @@ class CameraSetup:
     created: str = ""
 
 
-def setup_from_calibration(name: str, cal: Calibration, source: str = "") -> CameraSetup:
+def setup_from_calibration(name: str, cal: Calibration, source: str = "") -> SavedSetup:
     """Turn a calibration into a named setup. Raises CalibrationError for an uncalibrated one."""
     if cal.pitch_deg is None:
         raise CalibrationError("An uncalibrated result cannot be saved as a camera setup.")
     size = cal.details.get("image_size")
     focal = cal.details.get("focal_px")
-    return CameraSetup(
+    return SavedSetup(
         name=name,
         pitch_deg=float(cal.pitch_deg),
         roll_deg=float(cal.roll_deg),
@@ -67,7 +66,7 @@ def setup_from_calibration(name: str, cal: Calibration, source: str = "") -> Cam
     )
 
 
-def setup_to_calibration(setup: CameraSetup, size: tuple[int, int] | None = None) -> Calibration:
+def setup_to_calibration(setup: SavedSetup, size: tuple[int, int] | None = None) -> Calibration:
     """The stored calibration for a recording of frame ``size`` (w, h), checked against it.
 
     Raises:
@@ -86,9 +85,6 @@ def setup_to_calibration(setup: CameraSetup, size: tuple[int, int] | None = None
     size = size or setup.image_size
     if size is not None:
         # The horizon for the page's overlay, with the setup's focal length scaled to this frame.
-        from worker.pipeline.calibration import horizon_line
-        from worker.pipeline.calibration.geometry import focal_from_hfov
-
         w, h = int(size[0]), int(size[1])
         focal = focal_from_hfov(w)
         if setup.focal_px and setup.image_size:
@@ -98,20 +94,20 @@ def setup_to_calibration(setup: CameraSetup, size: tuple[int, int] | None = None
     return Calibration(setup.pitch_deg, setup.roll_deg, "setup", setup.confidence, details)
 
 
-def save_setup(setup: CameraSetup, path: str | Path) -> Path:
+def save_setup(setup: SavedSetup, path: str | Path) -> Path:
     """Write ``setup`` as JSON to ``path``; returns the path."""
     path = Path(path)
     path.write_text(json.dumps(asdict(setup), indent=2) + "\n", encoding="utf-8")
     return path
 
 
-def load_setup(path: str | Path) -> CameraSetup:
+def load_setup(path: str | Path) -> SavedSetup:
     """Read a setup written by ``save_setup``. Raises CalibrationError when unreadable."""
     try:
         raw = json.loads(Path(path).read_text(encoding="utf-8"))
         size = raw.get("image_size")
         raw["image_size"] = tuple(size) if size else None
-        return CameraSetup(**raw)
+        return SavedSetup(**raw)
     except (OSError, ValueError, TypeError) as exc:
         raise CalibrationError(
             f"The camera setup file {Path(path).name} could not be read."

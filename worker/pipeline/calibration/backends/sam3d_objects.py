@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from worker.pipeline.calibration.masks import FRONT
-from worker.pipeline.calibration.normals import PointMap
+from worker.pipeline.calibration.pointmap import PointMap
 from worker.pipeline.errors import BackendUnavailableError
 
 log = logging.getLogger(__name__)

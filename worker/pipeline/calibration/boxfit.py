@@ -1,0 +1,213 @@
+"""Box fit: the known box model's silhouette fitted to the stabilised box mask.
+
+The box's size and shape are known (``box``), so its mask constrains the camera: the fit
+solves for camera pitch, roll, the box's yaw, distance, image position and the focal length
+(with a weak field-of-view prior) by maximising the soft IoU of the model's rendered silhouette
+with the mask. ``pointmap`` ray-casts the fitted model into the point map the pitch is read from.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.optimize import OptimizeResult, minimize
+
+from worker.pipeline.calibration.box import BOX_LENGTH_M, BoxPose
+from worker.pipeline.camera import DEFAULT_HFOV_DEG, focal_from_hfov
+from worker.pipeline.errors import CalibrationError
+
+log = logging.getLogger(__name__)
+
+Roi = tuple[int, int, int, int]  # (x0, y0, x1, y1) pixels, end exclusive
+
+
+@dataclass(frozen=True)
+class BoxFitParams:
+    """Silhouette fit of the box model.
+
+    Attributes:
+        work_px: the mask is fitted at this long side.
+        hfov_prior_deg: horizontal field of view assumed when nothing else is known (phones:
+            about 65-70° in video mode).
+        focal_prior_weight: weight of the log-focal prior (0 = focal fully free).
+        focal_px: a known focal length (pixels, full size) fixes it.
+        start_pitches_deg, start_yaws_deg: starting points of the scouting searches.
+        scout_iter: Nelder-Mead iterations of each scouting search.
+        refine_best: how many of the best scouts are refined.
+        max_iter: Nelder-Mead iterations per start.
+        restarts: at most this many restarts of the search from its best point.
+        supersample: silhouette anti-aliasing factor.
+    """
+
+    work_px: int = 200
+    hfov_prior_deg: float = DEFAULT_HFOV_DEG
+    focal_prior_weight: float = 0.02
+    focal_px: float | None = None
+    start_pitches_deg: tuple[float, ...] = (10.0, 32.0)
+    start_yaws_deg: tuple[float, ...] = (-10.0, 0.0, 10.0)
+    scout_iter: int = 150
+    refine_best: int = 1
+    max_iter: int = 700
+    restarts: int = 4
+    supersample: int = 3
+
+
+@dataclass(frozen=True)
+class BoxFit:
+    """A fitted box: the pose and how well its silhouette matches the mask (soft IoU)."""
+
+    pose: BoxPose
+    iou: float
+
+
+def render_silhouette(pose: BoxPose, supersample: int = 4, roi: Roi | None = None) -> np.ndarray:
+    """The box model's silhouette as pixel coverage, float32 in [0, 1].
+
+    Polygons are filled on a ``supersample``-times finer grid and area-averaged down, so each
+    pixel holds the fraction of it the box covers (``cv2.fillPoly`` alone fattens the shape by
+    half a pixel).
+
+    Args:
+        pose: camera and box.
+        supersample: anti-aliasing factor.
+        roi: (x0, y0, x1, y1) window to render (default: the whole image).
+
+    Returns:
+        (y1 − y0, x1 − x0) coverage.
+    """
+    x0, y0, x1, y1 = roi or (0, 0, *pose.size)
+    w, h = x1 - x0, y1 - y0
+    ss = supersample
+    fine = np.zeros((h * ss, w * ss), np.uint8)
+    quads = np.round(((pose.face_polygons() - [x0, y0] + 0.5) * ss - 0.5) * 16).astype(np.int32)
+    for pts in quads:
+        cv2.fillPoly(fine, [pts], (255,), lineType=cv2.LINE_8, shift=4)
+    out = cv2.resize(fine, (w, h), interpolation=cv2.INTER_AREA) if ss > 1 else fine
+    return out.astype(np.float32) / 255.0
+
+
+def _soft_iou(a: np.ndarray, b: np.ndarray, weight: np.ndarray | None = None) -> float:
+    inter, union = np.minimum(a, b), np.maximum(a, b)
+    if weight is not None:
+        inter, union = inter * weight, union * weight
+    total = float(union.sum())
+    return float(inter.sum()) / total if total > 0 else 0.0
+
+
+def _nelder_mead(
+    cost: Callable[[np.ndarray], float],
+    x: np.ndarray,
+    step: np.ndarray,
+    maxiter: int,
+    xatol: float,
+    fatol: float,
+) -> OptimizeResult:
+    simplex = np.vstack([x, x + np.diag(step)])
+    return minimize(cost, x, method="Nelder-Mead",
+                    options={"maxiter": maxiter, "xatol": xatol, "fatol": fatol,
+                             "initial_simplex": simplex})  # fmt: skip
+
+
+def fit_box(
+    box_mask: np.ndarray, params: BoxFitParams | None = None, weight: np.ndarray | None = None
+) -> BoxFit:
+    """Fit the box model's silhouette to a binary box mask.
+
+    Args:
+        box_mask: (H, W) bool, the stabilised box mask (front + rest).
+        params: fit settings.
+        weight: (H, W) trust in each mask pixel, [0, 1] (e.g. how much the frames agreed
+            there: a hand that often hid a corner leaves it uncertain); None = all 1.
+
+    Returns:
+        BoxFit with the pose at full image size.
+
+    Raises:
+        CalibrationError: the mask is empty.
+    """
+    params = params or BoxFitParams()
+    box_mask = np.asarray(box_mask, bool)
+    h, w = box_mask.shape
+    ys, xs = np.nonzero(box_mask)
+    if xs.size < 50:
+        raise CalibrationError("No box was found to calibrate from.")
+    s = min(1.0, params.work_px / max(h, w))
+    ws, hs = round(w * s), round(h * s)
+    target = cv2.resize(box_mask.astype(np.float32), (ws, hs), interpolation=cv2.INTER_AREA)
+    # Only a window around the box matters: crop to it (with a margin) to save time.
+    tys, txs = np.nonzero(target > 0)
+    mx, my = int(0.25 * (np.ptp(txs) + 1)) + 2, int(0.5 * (np.ptp(tys) + 1)) + 2
+    roi = (max(int(txs.min()) - mx, 0), max(int(tys.min()) - my, 0),
+           min(int(txs.max()) + mx + 1, ws), min(int(tys.max()) + my + 1, hs))  # fmt: skip
+    target = target[roi[1] : roi[3], roi[0] : roi[2]]
+    wmap = None
+    if weight is not None:
+        wmap = cv2.resize(np.asarray(weight, np.float32), (ws, hs), interpolation=cv2.INTER_AREA)
+        wmap = wmap[roi[1] : roi[3], roi[0] : roi[2]]
+    f0 = params.focal_px or focal_from_hfov(w, params.hfov_prior_deg)
+    small_size = (ws, hs)
+    sx, sy = ws / w, hs / h
+
+    # x = (pitch, roll, yaw, log distance, u / w, v / h, log focal / prior focal)
+    def pose_of(x: np.ndarray) -> BoxPose:
+        f = f0 * math.exp(x[6]) if params.focal_px is None else f0
+        return BoxPose(float(x[0]), float(x[1]), float(x[2]), float(math.exp(x[3])),
+                       float(x[4]) * w, float(x[5]) * h, f, (w, h))  # fmt: skip
+
+    def cost(x: np.ndarray) -> float:
+        if not (-5 < x[0] < 85 and -30 < x[1] < 30 and -45 < x[2] < 45 and abs(x[6]) < 0.8):
+            return 2.0
+        pose = pose_of(x)
+        small = BoxPose(pose.pitch_deg, pose.roll_deg, pose.yaw_deg, pose.distance_m,
+                        (pose.u + 0.5) * sx - 0.5, (pose.v + 0.5) * sy - 0.5, pose.focal_px * sx,
+                        small_size)  # fmt: skip
+        sil = render_silhouette(small, params.supersample, roi)
+        fit = _soft_iou(sil, target, wmap)
+        return 1.0 - fit + params.focal_prior_weight * float(x[6]) ** 2
+
+    # Start: centre of the mask's bounding box; distance from its width at the prior focal.
+    x0, x1, y0, y1 = xs.min(), xs.max(), ys.min(), ys.max()
+    width_px = max(x1 - x0, 4)
+    dist0 = BOX_LENGTH_M * f0 / width_px
+    centre = ((x0 + x1) / 2 / w, (y0 + 0.6 * (y1 - y0)) / h)
+    wide = np.array([8.0, 4.0, 8.0, 0.15, 0.03, 0.03, 0.2])
+    # Scout from a few pitch × yaw starts (roll and yaw trade off, and Nelder-Mead settles in
+    # the nearest dip), then refine the most promising ones.
+    scouts = []
+    for p0 in params.start_pitches_deg:
+        for y0_ in params.start_yaws_deg:
+            start = np.array([p0, 0.0, y0_, math.log(dist0), *centre, 0.0])
+            scouts.append(_nelder_mead(cost, start, wide, params.scout_iter, 1e-3, 1e-5))
+    scouts.sort(key=lambda r: float(r.fun))
+    best: OptimizeResult | None = None
+    for res in scouts[: params.refine_best]:
+        res = _nelder_mead(cost, res.x, wide * 0.5, params.max_iter, 1e-3, 1e-5)
+        # Nelder-Mead stalls on this piecewise-smooth cost: restart it from its best point with
+        # a fresh, smaller simplex until a restart no longer helps.
+        step = np.array([3.0, 1.5, 3.0, 0.05, 0.01, 0.01, 0.08])
+        for _ in range(params.restarts):
+            again = _nelder_mead(cost, res.x, step, params.max_iter, 1e-4, 1e-6)
+            improved = float(res.fun - again.fun)
+            if again.fun < res.fun:
+                res = again
+            if improved < 1e-4:
+                break
+            step = step * 0.5
+        if best is None or res.fun < best.fun:
+            best = res
+    assert best is not None  # refine_best >= 1 and there is at least one start
+    pose = pose_of(best.x)
+    fit_iou = 1.0 - float(best.fun) + params.focal_prior_weight * float(best.x[6]) ** 2
+    log.debug("box fit: pitch %.2f roll %.2f yaw %.2f f %.0f iou %.3f", pose.pitch_deg,
+              pose.roll_deg, pose.yaw_deg, pose.focal_px, fit_iou)  # fmt: skip
+    return BoxFit(pose, fit_iou)
+
+
+def fit_confidence(fit_iou: float) -> float:
+    """Map a silhouette soft IoU to a confidence in [0, 1] (0.85 -> 0, 0.97 -> 1)."""
+    return float(np.clip((fit_iou - 0.85) / 0.12, 0.0, 1.0))

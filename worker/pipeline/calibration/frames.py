@@ -1,0 +1,114 @@
+"""The frames calibration looks at: a few sampled from a recording, one chosen frame, or a photo.
+
+Frames are (timeline index, (H, W, 3) uint8 RGB) pairs; the index is on the pipeline's
+resampled timeline (``video.TIMELINE_FPS``), so that "frame 30" means the same frame to
+calibration, the pose stage and the recording page.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from worker.pipeline import video
+from worker.pipeline.errors import CalibrationError, NotAVideoError
+from worker.pipeline.video import TIMELINE_FPS
+
+IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg", ".bmp", ".webp", ".tif", ".tiff"})
+
+Frames = Sequence[tuple[int, np.ndarray]]  # (timeline index, (H, W, 3) uint8 RGB)
+
+
+@dataclass(frozen=True)
+class SamplingParams:
+    """Which frames calibration looks at (it runs once per recording, on a few frames).
+
+    Attributes:
+        max_frames: at most this many frames, spread evenly over the recording.
+        max_fps: never more than this many frames per second.
+    """
+
+    max_frames: int = 30
+    max_fps: float = 5.0
+
+
+def sample_indices(duration_s: float, sampling: SamplingParams) -> list[int]:
+    """Timeline frame indices to calibrate on: evenly spread, at most ``max_frames``.
+
+    Args:
+        duration_s: the recording's length, seconds (inf or NaN: one frame).
+        sampling: how many frames, at what rate at most.
+
+    Returns:
+        Sorted, distinct indices on the ``TIMELINE_FPS`` timeline.
+    """
+    total = max(1, math.floor(duration_s * TIMELINE_FPS)) if math.isfinite(duration_s) else 1
+    n = max(1, min(sampling.max_frames, math.ceil(duration_s * sampling.max_fps), total))
+    return sorted({min(total - 1, round((i + 0.5) * total / n)) for i in range(n)})
+
+
+def read_frames(
+    path: str | Path, info: video.MediaInfo, sampling: SamplingParams
+) -> list[tuple[int, np.ndarray]]:
+    """Decode the sampled frames of a recording.
+
+    Decodes once, front to back, keeping only the sampled frames (the stream is decoded at the
+    sampling rate through ``video.iter_frames``).
+
+    Args:
+        path: the recording.
+        info: its ``video.probe`` result.
+        sampling: how many frames.
+
+    Returns:
+        At most ``sampling.max_frames`` (timeline index, (H, W, 3) uint8 RGB) pairs.
+    """
+    wanted = sample_indices(info.duration_s, sampling)
+    step = max(1, round(TIMELINE_FPS * (info.duration_s / max(len(wanted), 1))))
+    rate = TIMELINE_FPS / step
+    vparams = video.VideoParams(fps=rate, min_duration_s=0.0, max_duration_s=max(
+        info.duration_s + 5.0, 1.0) if math.isfinite(info.duration_s) else 3600.0)  # fmt: skip
+    out: list[tuple[int, np.ndarray]] = []
+    for frame in video.iter_frames(path, info, vparams):
+        out.append((round(frame.time_s * TIMELINE_FPS), frame.rgb))
+        if len(out) >= sampling.max_frames:
+            break
+    return out
+
+
+def read_frame(path: str | Path, info: video.MediaInfo, index: int) -> list[tuple[int, np.ndarray]]:
+    """The timeline frame ``index`` of a recording, as a one-frame list.
+
+    Args:
+        path: the recording.
+        info: its ``video.probe`` result.
+        index: frame on the ``TIMELINE_FPS`` timeline.
+
+    Returns:
+        [(index, (H, W, 3) uint8 RGB)].
+
+    Raises:
+        CalibrationError: the recording has no such frame.
+    """
+    vparams = video.VideoParams(min_duration_s=0.0, max_duration_s=1e9)
+    frame = next(video.iter_frames(path, info, vparams, index, index + 1), None)
+    if frame is None:
+        raise CalibrationError(f"The recording has no frame {index}.")
+    return [(frame.index, frame.rgb)]
+
+
+def read_image(path: str | Path) -> list[tuple[int, np.ndarray]]:
+    """A still photo as a one-frame recording, [(0, (H, W, 3) uint8 RGB)].
+
+    Raises:
+        NotAVideoError: the file is not a readable image.
+    """
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise NotAVideoError(f"The image {Path(path).name} could not be read.")
+    return [(0, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))]

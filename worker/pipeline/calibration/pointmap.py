@@ -1,0 +1,148 @@
+"""Point maps (paper §2.2): the PointMapSource Protocol, its registry and the default source.
+
+A point-map source gives, for the best frame t* and the stabilised mask, the camera-frame point
+seen at every pixel (OpenCV axes: x right, y down, z forward); ``normals`` turns it into the
+pitch. The default, ``box_geometry``, needs no learned depth: it fits the known box model to the
+mask (``boxfit``) and ray-casts the fitted model. SAM 3D Objects plugs in as ``sam3d_objects``
+(``backends``).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from worker.pipeline.calibration.box import BoxPose, box_faces, ray_hits
+from worker.pipeline.calibration.boxfit import BoxFitParams, Roi, fit_box, fit_confidence
+from worker.pipeline.calibration.masks import FRONT, REST
+from worker.pipeline.errors import CalibrationError
+from worker.pipeline.registry import Registry
+
+
+@dataclass(frozen=True)
+class PointMap:
+    """A point map for one frame.
+
+    Attributes:
+        points: (H, W, 3) camera-frame points (OpenCV axes); NaN where unknown.
+        front: (H, W) bool, the box's front-face pixels to take the median over.
+        confidence: in [0, 1], how much the source trusts its map.
+        details: JSON-serialisable extras (e.g. a fitted pose, focal length).
+        model_mask: (H, W) uint8 3-class mask the source itself sees (a fitted model), or None.
+    """
+
+    points: np.ndarray
+    front: np.ndarray
+    confidence: float = 1.0
+    details: dict[str, Any] = field(default_factory=dict)
+    model_mask: np.ndarray | None = None
+
+
+class PointMapSource(Protocol):
+    """Gives a point map for the best frame and the stabilised mask."""
+
+    name: str
+
+    def point_map(
+        self, rgb: np.ndarray, mask: np.ndarray, weight: np.ndarray | None = None
+    ) -> PointMap:
+        """(H, W, 3) uint8 RGB and (H, W) uint8 3-class mask -> PointMap.
+
+        ``weight`` (H, W) in [0, 1], optional: how far each mask pixel can be trusted (the
+        frames' agreement there); a source may ignore it.
+        """
+        ...
+
+
+@functools.cache
+def _load_builtins() -> None:
+    from worker.pipeline.calibration.backends.sam3d_objects import Sam3dObjectsPointMap
+
+    register_point_map_source("box_geometry", BoxGeometryPointMap)
+    register_point_map_source("sam3d_objects", Sam3dObjectsPointMap)
+
+
+SOURCES: Registry[PointMapSource] = Registry("point-map source", CalibrationError, _load_builtins)
+register_point_map_source = SOURCES.register
+available_point_map_sources = SOURCES.names
+create_point_map_source = SOURCES.create
+
+
+def raycast(pose: BoxPose, roi: Roi | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Ray-cast the box model.
+
+    Args:
+        pose: camera and box.
+        roi: (x0, y0, x1, y1) pixel window to cast (default: the whole image).
+
+    Returns:
+        (points (H, W, 3) camera frame metres, NaN off the box; mask (H, W) uint8 3-class).
+    """
+    w, h = pose.size
+    x0, y0, x1, y1 = roi or (0, 0, w, h)
+    u, v = np.meshgrid(np.arange(x0, x1, dtype=float), np.arange(y0, y1, dtype=float))
+    cam_dirs = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(pose.K).T
+    dirs = cam_dirs @ pose.rotation.T
+    best = np.full(u.shape, np.inf)
+    label = np.zeros(u.shape, np.uint8)
+    origin = np.zeros(3)
+    for name, o, a, b in box_faces(pose.yaw_deg, pose.box_center()):
+        t, _, _ = ray_hits(origin, dirs, o, a, b)
+        closer = t < best
+        best = np.where(closer, t, best)
+        outer = (dirs @ np.cross(a, b)) < 0 if name == "front" else np.zeros(u.shape, bool)
+        label = np.where(closer, np.where(outer, FRONT, REST), label)
+    points = np.full((h, w, 3), np.nan)
+    mask = np.zeros((h, w), np.uint8)
+    hit = np.isfinite(best)
+    pts = np.where(hit[..., None], cam_dirs * best[..., None], np.nan)
+    points[y0:y1, x0:x1] = pts
+    mask[y0:y1, x0:x1] = label
+    return points, mask
+
+
+class BoxGeometryPointMap:
+    """Point map of the fitted known-size box model (no learned depth)."""
+
+    name = "box_geometry"
+
+    def __init__(self, params: BoxFitParams | None = None) -> None:
+        self.params = params or BoxFitParams()
+
+    def point_map(
+        self, rgb: np.ndarray, mask: np.ndarray, weight: np.ndarray | None = None
+    ) -> PointMap:
+        """(H, W, 3) RGB, (H, W) 3-class mask -> PointMap of the fitted box.
+
+        The front-face mask is the mask's own class 1 where it has one, else the fitted
+        model's front face within the box mask. ``weight`` (H, W) in [0, 1] down-weights
+        uncertain mask pixels in the fit.
+        """
+        mask = np.asarray(mask)
+        fit = fit_box(mask > 0, self.params, weight)
+        h, w = mask.shape
+        ys, xs = np.nonzero(mask > 0)
+        pad = 4
+        roi = (max(int(xs.min()) - pad, 0), max(int(ys.min()) - pad, 0),
+               min(int(xs.max()) + pad + 1, w), min(int(ys.max()) + pad + 1, h))  # fmt: skip
+        points, model_mask = raycast(fit.pose, roi)
+        front = mask == FRONT
+        if not front.any():
+            front = (model_mask == FRONT) & (mask > 0)
+        return PointMap(
+            points=points,
+            front=front,
+            confidence=fit_confidence(fit.iou),
+            details={
+                "fit_iou": round(fit.iou, 4),
+                "focal_px": round(fit.pose.focal_px, 1),
+                "fit_pitch_deg": round(fit.pose.pitch_deg, 3),
+                "roll_deg": round(fit.pose.roll_deg, 3),
+                "yaw_deg": round(fit.pose.yaw_deg, 3),
+                "box_corners_px": np.round(fit.pose.corners_px(), 1).tolist(),
+            },
+            model_mask=model_mask,
+        )

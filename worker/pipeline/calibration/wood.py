@@ -1,0 +1,113 @@
+"""The default box segmenter: a wood-colour prior, on the CPU and with no model weights.
+
+What a clinic's plain wooden BBT box looks like: a hue/saturation band that adapts to the
+camera's colour cast, the most saturated component in it, holes filled. It labels box pixels
+REST (2); the front face (1) comes from the fitted box model (``pointmap``). Registered as the
+``wood_color`` segmenter (``masks.create_segmenter``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from worker.pipeline.calibration.masks import REST
+
+
+@dataclass(frozen=True)
+class WoodColorParams:
+    """Colour band of a plain wooden BBT box (OpenCV HSV: hue 0-180, sat/value 0-255).
+
+    Attributes:
+        hue: the hue range wood can take under any white balance; the band actually used is
+            ``hue_half_width`` either side of the most common hue inside it (adapts to the
+            camera's colour cast).
+        hue_half_width: half width of that band.
+        sat: saturation range; min_value: darkest accepted pixel.
+        work_px: frames are segmented at this long side, then scaled back.
+        open_px, close_px: morphological opening / closing kernel at work size.
+    """
+
+    hue: tuple[int, int] = (6, 30)
+    hue_half_width: int = 6
+    sat: tuple[int, int] = (50, 225)
+    min_value: int = 40
+    work_px: int = 320
+    open_px: int = 3
+    close_px: int = 5
+
+
+class WoodColorSegmenter:
+    """Box pixels by colour: the most saturated wood-coloured component, holes filled.
+
+    Labels box pixels REST (2); it cannot tell the front face apart, the point-map source does.
+    """
+
+    name = "wood_color"
+
+    def __init__(self, params: WoodColorParams | None = None) -> None:
+        self.params = params or WoodColorParams()
+
+    def segment(self, rgb: np.ndarray) -> np.ndarray:
+        """(H, W, 3) uint8 RGB -> (H, W) uint8 in {0, 2}."""
+        return segment_wood(rgb, self.params)
+
+
+def segment_wood(rgb: np.ndarray, params: WoodColorParams) -> np.ndarray:
+    """Wood-colour box mask (see WoodColorSegmenter).
+
+    Args:
+        rgb: (H, W, 3) uint8 RGB frame.
+        params: the colour band and working size.
+
+    Returns:
+        (H, W) uint8 in {0, 2}.
+
+    Raises:
+        ValueError: ``rgb`` is not (H, W, 3).
+    """
+    rgb = np.asarray(rgb)
+    if rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise ValueError(f"rgb must be (H, W, 3), got {rgb.shape}")
+    h, w = rgb.shape[:2]
+    scale = min(1.0, params.work_px / max(h, w))
+    small = cv2.resize(rgb, (round(w * scale), round(h * scale)), interpolation=cv2.INTER_AREA)
+    hsv = cv2.cvtColor(small, cv2.COLOR_RGB2HSV)
+    lo = np.array([params.hue[0], params.sat[0], params.min_value], np.uint8)
+    hi = np.array([params.hue[1], params.sat[1], 255], np.uint8)
+    candidates = cv2.inRange(hsv, lo, hi)
+    sel = candidates > 0
+    sat_excess = hsv[..., 1][sel].astype(float) - params.sat[0]
+    hist = np.bincount(hsv[..., 0][sel], weights=sat_excess, minlength=181)[: params.hue[1] + 1]
+    if hist.sum() > 0:
+        peak = int(np.argmax(np.convolve(hist, np.ones(5), mode="same")))
+        lo[0] = max(params.hue[0], peak - params.hue_half_width)
+        hi[0] = min(params.hue[1], peak + params.hue_half_width)
+    m = cv2.inRange(hsv, lo, hi)
+    m = cv2.morphologyEx(m, cv2.MORPH_OPEN, np.ones((params.open_px,) * 2, np.uint8))
+    m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, np.ones((params.close_px,) * 2, np.uint8))
+    n, lab = cv2.connectedComponents(m, connectivity=8)
+    if n <= 1:
+        return np.zeros((h, w), np.uint8)
+    # The box is the component with the most saturation above the floor (a pale wall or table
+    # may pass the band in places, but weakly).
+    excess = np.clip(hsv[..., 1].astype(float) - params.sat[0], 0, None)
+    weight = np.bincount(lab.ravel(), weights=excess.ravel(), minlength=n)[1:]
+    best = 1 + int(np.argmax(weight))
+    m = np.where(lab == best, 255, 0).astype(np.uint8)
+    m = fill_holes(m)
+    big = cv2.resize(m, (w, h), interpolation=cv2.INTER_LINEAR) >= 128
+    return np.where(big, REST, 0).astype(np.uint8)
+
+
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """Fill the background holes of a (H, W) uint8 0/255 mask (what is not reachable from
+    outside); returns the filled (H, W) uint8 mask."""
+    padded = np.pad(mask, 1)
+    flood = padded.copy()
+    ff = np.zeros((padded.shape[0] + 2, padded.shape[1] + 2), np.uint8)
+    cv2.floodFill(flood, ff, (0, 0), (255,))
+    holes = cv2.bitwise_not(flood)[1:-1, 1:-1]
+    return mask | holes
