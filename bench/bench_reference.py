@@ -61,7 +61,7 @@ def main() -> int:
         synth.synthetic_recording(1, i, duration_s=args.seconds) for i in range(args.recordings)
     ]
     members = [
-        (reference.ReferenceMember(r.subject.subject_id, r.recording_id, True), r.table())
+        (reference.MemberRecording(r.subject.subject_id, r.recording_id, True), r.table())
         for r in recs
     ]
     frames = sum(int(r.angles.valid.sum()) for r in recs)

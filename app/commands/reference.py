@@ -25,7 +25,7 @@ from worker.pipeline.errors import ReferenceBuildError
 
 if TYPE_CHECKING:
     from worker.pipeline.artifacts import AngleTable
-    from worker.pipeline.reference import ReferenceMember
+    from worker.pipeline.reference import MemberRecording
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -48,10 +48,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(func=run_show)
 
 
-def read_manifest(path: Path) -> list[tuple[ReferenceMember, AngleTable]]:
+def read_manifest(path: Path) -> list[tuple[MemberRecording, AngleTable]]:
     """Read a manifest and the angle tables it lists (see the module docstring)."""
     from worker.pipeline.artifacts import SUMMARY_JSON, read_angles, read_summary
-    from worker.pipeline.reference import ReferenceMember
+    from worker.pipeline.reference import MemberRecording
 
     if not path.is_file():
         raise FileNotFoundError(f"No manifest at {path}.")
@@ -82,7 +82,7 @@ def read_manifest(path: Path) -> list[tuple[ReferenceMember, AngleTable]]:
             synthetic = (folder / SUMMARY_JSON).is_file() and bool(
                 read_summary(folder).get("synthetic", False)
             )
-        member = ReferenceMember(subject_id=subject, recording_id=folder.name, synthetic=synthetic)
+        member = MemberRecording(subject_id=subject, recording_id=folder.name, synthetic=synthetic)
         out.append((member, read_angles(folder)))
     return out
 

@@ -15,7 +15,7 @@ SECONDS = 20.0
 def members(seed: int, n: int, seconds: float = SECONDS) -> list:
     recs = [synth.synthetic_recording(seed, i, duration_s=seconds) for i in range(n)]
     return [
-        (reference.ReferenceMember(r.subject.subject_id, r.recording_id, True), r.table())
+        (reference.MemberRecording(r.subject.subject_id, r.recording_id, True), r.table())
         for r in recs
     ]
 

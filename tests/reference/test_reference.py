@@ -12,7 +12,7 @@ from tests.reference.conftest import members
 from worker.pipeline import reference, scoring
 from worker.pipeline.artifacts import AngleTable
 from worker.pipeline.errors import InvalidReferenceError, ReferenceBuildError
-from worker.pipeline.reference import ReferenceMember, ReferenceParams
+from worker.pipeline.reference import MemberRecording, ReferenceParams
 
 
 def _brute_force_lso(features: np.ndarray, subject: np.ndarray, k: int) -> np.ndarray:
@@ -64,7 +64,7 @@ def test_reference_contents(ref) -> None:
 
 def test_build_refuses_a_single_subject() -> None:
     one = members(7, 2, seconds=3.0)
-    same = [(ReferenceMember("only", m.recording_id), t) for m, t in one]
+    same = [(MemberRecording("only", m.recording_id), t) for m, t in one]
     with pytest.raises(ReferenceBuildError, match="2 subjects"):
         reference.build_reference(same)
 
@@ -174,7 +174,7 @@ def test_leave_subject_out_groups_by_subject_not_by_recording() -> None:
 
     recs = [synth.synthetic_recording(21, i, duration_s=4.0) for i in range(4)]
     recs.append(synth.synthetic_recording(21, 0, duration_s=4.0, take=1))  # subject 0 again
-    pairs = [(ReferenceMember(r.subject.subject_id, r.recording_id, True), r.table()) for r in recs]
+    pairs = [(MemberRecording(r.subject.subject_id, r.recording_id, True), r.table()) for r in recs]
     ref = reference.build_reference(pairs, ReferenceParams(umap_neighbors=5))
     assert len(ref.members) == 5 and len(ref.subjects) == 4
     expect = _brute_force_lso(ref.healthy_features, ref.healthy_subject, ref.params.k)
@@ -190,3 +190,28 @@ def test_build_is_deterministic() -> None:
     np.testing.assert_array_equal(a.healthy_umap, b.healthy_umap)
     np.testing.assert_array_equal(a.healthy_features, b.healthy_features)
     assert a.B == b.B
+
+
+def test_healthy_angles_round_trip_and_subsample(tmp_path) -> None:
+    tables = [t for _, t in members(8, 3, seconds=4.0)]
+    path = tmp_path / reference.HEALTHY_ANGLES
+    reference.save_healthy_angles(path, tables, max_frames=100)
+    back = reference.load_healthy_angles(path)
+    valid = np.concatenate([t.values[t.valid] for t in tables])
+    assert back.shape == (100, 18) and back.dtype == np.float32
+    rows = {tuple(r) for r in valid.astype(np.float32)}
+    assert all(tuple(r) in rows for r in back)  # a subsample of the valid frames
+    all_path = tmp_path / "all.npz"
+    reference.save_healthy_angles(all_path, tables)
+    np.testing.assert_array_equal(reference.load_healthy_angles(all_path), valid.astype(np.float32))
+
+
+def test_load_healthy_angles_refuses_other_files(tmp_path) -> None:
+    np.savez(tmp_path / "other.npz", something=np.zeros(3))
+    np.savez(tmp_path / "shape.npz", values=np.zeros((4, 3)))
+    (tmp_path / "text.npz").write_text("hello")
+    for name in ("other.npz", "shape.npz", "text.npz"):
+        with pytest.raises(InvalidReferenceError):
+            reference.load_healthy_angles(tmp_path / name)
+    with pytest.raises(FileNotFoundError):
+        reference.load_healthy_angles(tmp_path / "missing.npz")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from tests.reference.conftest import SECONDS, TEST_SEED
-from worker.pipeline import scoring, synth
+from worker.pipeline import embedding, scoring, synth
 from worker.pipeline.artifacts import AngleTable
 from worker.pipeline.reference import Reference
 
@@ -95,7 +95,14 @@ def test_equal_severity_variants_occupy_different_umap_regions(ref: Reference, p
 
 def test_umap_places_training_frames_where_they_were_fitted(ref: Reference) -> None:
     rows = ref.umap_fit_rows[::25]
-    placed = scoring.umap_transform(ref.healthy_features[rows], ref)
+    placed = embedding.transform(
+        ref.healthy_features[rows],
+        train_embedding=ref.healthy_umap,
+        index=ref.umap_index(),
+        ab=ref.umap_ab,
+        n_neighbors=ref.params.umap_neighbors,
+        seed=ref.params.seed,
+    )
     fitted = ref.healthy_umap[::25]
     extent = np.ptp(ref.healthy_umap, axis=0).max()
     assert np.median(np.linalg.norm(placed - fitted, axis=1)) < 0.05 * extent
@@ -150,6 +157,6 @@ def test_fuzzy_membership_matches_umaps_own(ref: Reference) -> None:
     _, _, vals, _ = compute_membership_strengths(
         idx.astype(np.int32), d32, sigmas, rhos, bipartite=True
     )
-    ours = scoring.fuzzy_membership(dists, 20)
+    ours = embedding.fuzzy_membership(dists, 20)
     np.testing.assert_allclose(ours.ravel(), vals, rtol=2e-3, atol=1e-6)
     assert ours[0, 0] == 1.0

@@ -25,13 +25,13 @@ def test_kinematics_recovers_the_driving_angles(hand: str) -> None:
     got = rec.angles.values[ok]
     finger_err = np.median(np.abs(got[:, :N_FINGER] - rec.drive_finger[ok]), axis=0)
     assert finger_err.max() < 2.5  # only pose-like keypoint noise in between
-    elbow = rec.drive[ok, synth._C["elbow"]]
-    wrist = rec.drive[ok, synth._C["wrist"]]
+    elbow = rec.drive[ok, synth.CHANNEL["elbow"]]
+    wrist = rec.drive[ok, synth.CHANNEL["wrist"]]
     assert np.median(np.abs(got[:, 15] - elbow)) < 1.0
     assert np.median(np.abs(got[:, 16] - wrist)) < 2.0
-    trunk = np.abs(rec.drive[ok, synth._C["trunk"]])
+    trunk = np.abs(rec.drive[ok, synth.CHANNEL["trunk"]])
     assert np.median(np.abs(got[:, 17] - trunk)) < 2.0  # gravity-aligned through the pitch
-    shoulder = rec.drive[ok, synth._C["shoulder"]]
+    shoulder = rec.drive[ok, synth.CHANNEL["shoulder"]]
     assert np.median(np.abs(got[:, 14] - shoulder)) < 5.0
 
 

@@ -5,7 +5,8 @@ distance to its k = 15 nearest healthy frames. D = the mean over the recording's
 score = D / B, B the reference's leave-subject-out baseline (healthy ≈ 1, larger = further from
 healthy movement); percentile = where the score falls among the healthy recordings' own
 leave-subject-out scores. UMAP coordinates place each frame against the reference's fixed
-embedding, so they are comparable across visits scored against one version.
+embedding (``worker.pipeline.embedding``), so they are comparable across visits scored against
+one version.
 """
 
 from __future__ import annotations
@@ -17,9 +18,10 @@ from typing import Any
 
 import numpy as np
 
+from worker.pipeline import embedding
 from worker.pipeline.artifacts import AngleTable
 from worker.pipeline.kinematics import N_ANGLES
-from worker.pipeline.reference import Reference, _umap_module, project
+from worker.pipeline.reference import Reference, project
 
 log = logging.getLogger(__name__)
 
@@ -112,115 +114,24 @@ def percentile_of(score: float, healthy_scores: np.ndarray) -> float:
     return float(100.0 * ((h < score).sum() + 0.5 * (h == score).sum()) / h.size)
 
 
-def umap_transform(feats: np.ndarray, ref: Reference) -> np.ndarray:
-    """Place new frames in the reference's UMAP embedding (the embedding stays fixed).
-
-    The same steps as ``umap.UMAP.transform`` (fuzzy membership to the n_neighbors nearest
-    training frames, weighted-mean initialisation, 100 / 30 epochs of UMAP's own SGD against
-    the fixed training embedding, seeded), with exact neighbours from sklearn instead of an
-    NNDescent index, so the reference file holds only arrays (no pickle) and only UMAP's
-    single-threaded layout step is JIT-compiled (once per process, see ``warm_up``).
+def umap_coordinates(feats: np.ndarray, ref: Reference) -> np.ndarray:
+    """Place frames in the reference's fixed UMAP embedding (``embedding.transform``).
 
     Args:
         feats: (T, F) features, degrees.
-        ref: the reference.
+        ref: the reference (its UMAP training frames, coordinates, a, b, n_neighbors, seed).
 
     Returns:
         (T, 2) float UMAP coordinates.
     """
-    feats = np.ascontiguousarray(feats, dtype=np.float32)
-    if len(feats) == 0:
-        return np.zeros((0, 2))
-    _umap_module()  # sets the numba cache and imports umap quietly
-    from scipy.sparse import coo_matrix
-    from sklearn.utils import check_random_state
-    from umap.layouts import optimize_layout_euclidean
-    from umap.umap_ import make_epochs_per_sample
-
-    train_emb = np.ascontiguousarray(ref.healthy_umap, dtype=np.float32)
-    n_train = train_emb.shape[0]
-    n_nb = min(ref.params.umap_neighbors, n_train - 1)
-    dists, idx = ref.umap_index().kneighbors(feats, n_nb)
-    vals = fuzzy_membership(dists, n_nb)
-    rows = np.repeat(np.arange(len(feats)), n_nb)
-    graph = coo_matrix((vals.ravel(), (rows, idx.ravel())), shape=(len(feats), n_train)).tocsr()
-    graph.eliminate_zeros()
-    init = _init_from_graph(graph, train_emb)
-    n_epochs = 100 if graph.shape[0] <= 10_000 else 30
-    g = graph.tocoo()
-    g.data[g.data < (g.data.max() / float(n_epochs))] = 0.0
-    g.eliminate_zeros()
-    epochs_per_sample = make_epochs_per_sample(g.data, n_epochs)
-    rng_state = check_random_state(ref.params.seed).randint(-(2**31) + 1, 2**31 - 1, 3)
-    a, b = (float(v) for v in ref.umap_ab)
-    emb = optimize_layout_euclidean(
-        init,
-        train_emb.copy(),
-        g.row,
-        g.col,
-        n_epochs,
-        n_train,
-        epochs_per_sample,
-        a,
-        b,
-        rng_state.astype(np.int64),
-        1.0,  # repulsion strength (UMAP default)
-        1.0 / 4.0,  # UMAP's transform uses a quarter of the initial learning rate
-        5.0,  # negative sample rate (UMAP default)
-        parallel=False,
-        verbose=False,
-        tqdm_kwds={"disable": True},
+    return embedding.transform(
+        feats,
+        train_embedding=ref.healthy_umap,
+        index=ref.umap_index(),
+        ab=ref.umap_ab,
+        n_neighbors=ref.params.umap_neighbors,
+        seed=ref.params.seed,
     )
-    return np.asarray(emb, dtype=float)
-
-
-def fuzzy_membership(dists: np.ndarray, k: int, n_iter: int = 64) -> np.ndarray:
-    """UMAP's membership strength of a new point to each of its k nearest training points.
-
-    ``umap.umap_.smooth_knn_dist`` + ``compute_membership_strengths`` as ``transform`` calls
-    them (local connectivity 0, so rho = 0), vectorised in numpy: per row, binary-search sigma
-    so that Σ_{j≥1} exp(−d_j / sigma) = log2(k), then w_j = exp(−d_j / sigma) (1 where d_j = 0).
-
-    Args:
-        dists: (T, k) sorted distances to the nearest training points.
-        k: the number of neighbours UMAP was fitted with.
-
-    Returns:
-        (T, k) weights in (0, 1].
-    """
-    d = np.asarray(dists, dtype=np.float64)
-    target = np.log2(k)
-    tail = d[:, 1:]
-    n = len(d)
-    lo, hi, mid = np.zeros(n), np.full(n, np.inf), np.ones(n)
-    done = np.zeros(n, dtype=bool)
-    for _ in range(n_iter):
-        with np.errstate(over="ignore"):
-            psum = np.where(tail > 0, np.exp(-tail / mid[:, None]), 1.0).sum(axis=1)
-        done |= np.abs(psum - target) < 1e-5
-        above = ~done & (psum > target)
-        below = ~done & ~(psum > target)
-        hi = np.where(above, mid, hi)
-        lo = np.where(below, mid, lo)
-        halve = (lo + hi) / 2.0
-        mid = np.where(above, halve, np.where(below, np.where(np.isinf(hi), mid * 2.0, halve), mid))
-        if done.all():
-            break
-    sigma = np.maximum(mid, 1e-3 * d.mean()) if d.size else mid
-    with np.errstate(divide="ignore", invalid="ignore"):
-        w = np.where((d <= 0) | (sigma[:, None] == 0), 1.0, np.exp(-d / sigma[:, None]))
-    return np.asarray(w)
-
-
-def _init_from_graph(graph: Any, train_emb: np.ndarray) -> np.ndarray:
-    """Membership-weighted mean of the neighbours' coordinates (an exact match: that point)."""
-    sums = np.asarray(graph.sum(axis=1)).ravel()
-    init = np.asarray(graph @ train_emb) / np.where(sums > 0, sums, 1.0)[:, None]
-    coo = graph.tocoo()
-    exact = coo.data == 1.0
-    init[coo.row[exact]] = train_emb[coo.col[exact]]
-    init[sums == 0] = np.nan
-    return np.ascontiguousarray(init, dtype=np.float32)
 
 
 def score_recording(table: AngleTable, ref: Reference) -> ScoreResult:
@@ -261,7 +172,7 @@ def score_recording(table: AngleTable, ref: Reference) -> ScoreResult:
     dist = knn_distance(feats, ref)
     D = float(dist.mean())
     score = D / ref.B
-    coords = umap_transform(feats, ref)
+    coords = umap_coordinates(feats, ref)
     log.info("scored %d frames: D=%.3f B=%.3f score=%.3f", used.size, D, ref.B, score)
     return ScoreResult(
         scorable=True,
@@ -283,4 +194,5 @@ def score_recording(table: AngleTable, ref: Reference) -> ScoreResult:
 def warm_up(ref: Reference) -> None:
     """Build the k-NN indexes and JIT-compile UMAP's layout code (seconds, once per process)."""
     ref.knn_index()
-    umap_transform(ref.healthy_features[ref.umap_fit_rows[: ref.params.umap_neighbors + 2]], ref)
+    # A handful of training frames: enough to compile every numba function the layout uses.
+    umap_coordinates(ref.healthy_features[ref.umap_fit_rows[: ref.params.umap_neighbors + 2]], ref)

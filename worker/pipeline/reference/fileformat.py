@@ -1,0 +1,262 @@
+"""A reference version on disk: one zip file plus its healthy-angle sample beside it.
+
+The reference file (``save_reference``) holds ``meta.json`` (format tag, version, parameters,
+members, B, hashes, provenance) and one ``.npy`` per array of ``ARRAYS`` (read with
+``allow_pickle=False``, so loading never executes code from the file). ``content_hash`` is the
+SHA-256 of the canonical metadata and every array; ``load_reference`` recomputes it and refuses
+a file that does not match.
+
+``HEALTHY_ANGLES`` (``save_healthy_angles``), in the same folder, is a subsample of the healthy
+frames' raw angles for the report's angle distributions; it is not part of the hash.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import logging
+import os
+import zipfile
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from worker.pipeline.artifacts import AngleTable
+from worker.pipeline.errors import InvalidReferenceError
+from worker.pipeline.kinematics import N_ANGLES
+from worker.pipeline.reference.model import MemberRecording, Reference, ReferenceParams
+
+log = logging.getLogger(__name__)
+
+FORMAT = "bbt-reference/1"
+HEALTHY_ANGLES = "healthy_angles.npz"
+# The Reference attributes stored as arrays, in file order.
+ARRAYS = (
+    "pca_mean",
+    "pca_components",
+    "explained_variance",
+    "explained_variance_ratio",
+    "healthy_features",
+    "healthy_subject",
+    "healthy_recording",
+    "healthy_frame_index",
+    "healthy_frame_distance",
+    "healthy_scores",
+    "umap_fit_rows",
+    "healthy_umap",
+    "umap_ab",
+)
+
+
+def metadata(
+    *,
+    version: str,
+    params: ReferenceParams,
+    members: Sequence[MemberRecording],
+    excluded: Sequence[tuple[str, str]],
+    B: float,
+    subjects: Sequence[str],
+    created_at: str,
+    software_version: str,
+    synthetic: bool,
+) -> dict[str, Any]:
+    """The JSON metadata of a reference (``meta.json`` without its content hash)."""
+    return {
+        "format": FORMAT,
+        "version": version,
+        "params": asdict(params),
+        "members": [asdict(m) for m in members],
+        "excluded": [list(e) for e in excluded],
+        "B": B,
+        "subjects": list(subjects),
+        "created_at": created_at,
+        "software_version": software_version,
+        "synthetic": synthetic,
+    }
+
+
+def _ref_metadata(ref: Reference) -> dict[str, Any]:
+    return metadata(
+        version=ref.version,
+        params=ref.params,
+        members=ref.members,
+        excluded=ref.excluded,
+        B=ref.B,
+        subjects=ref.subjects,
+        created_at=ref.created_at,
+        software_version=ref.software_version,
+        synthetic=ref.synthetic,
+    )
+
+
+def assemble(meta: dict[str, Any], arrays: dict[str, np.ndarray], digest: str) -> Reference:
+    """The Reference of ``metadata`` + ``ARRAYS`` (copied, made read-only) + its hash."""
+    frozen: dict[str, Any] = {}
+    for name in ARRAYS:
+        a = np.array(arrays[name], copy=True)
+        a.setflags(write=False)
+        frozen[name] = a
+    return Reference(
+        version=str(meta["version"]),
+        params=ReferenceParams(**meta["params"]),
+        members=tuple(MemberRecording(**m) for m in meta["members"]),
+        excluded=tuple((str(r), str(w)) for r, w in meta["excluded"]),
+        B=float(meta["B"]),
+        subjects=tuple(meta["subjects"]),
+        content_hash=digest,
+        created_at=str(meta["created_at"]),
+        software_version=str(meta["software_version"]),
+        synthetic=bool(meta["synthetic"]),
+        **frozen,
+    )
+
+
+def _npy_bytes(a: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, np.ascontiguousarray(a), allow_pickle=False)
+    return buf.getvalue()
+
+
+def _canonical(meta: dict[str, Any]) -> bytes:
+    return json.dumps(meta, sort_keys=True, separators=(",", ":")).encode()
+
+
+def content_hash(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> str:
+    """SHA-256 hex of the canonical metadata (any "content_hash" key ignored) and the arrays."""
+    h = hashlib.sha256(_canonical({k: v for k, v in meta.items() if k != "content_hash"}))
+    for name in sorted(arrays):
+        h.update(name.encode() + b"\0")
+        h.update(_npy_bytes(np.asarray(arrays[name])))
+    return h.hexdigest()
+
+
+def save_reference(ref: Reference, path: str | Path) -> None:
+    """Write ``ref`` as one file. A reference version is immutable: refuses an existing path.
+
+    Raises:
+        InvalidReferenceError: the path exists, or ``ref`` no longer matches its content hash.
+    """
+    path = Path(path)
+    if path.exists():
+        raise InvalidReferenceError(
+            f"{path} already exists; reference versions are immutable, choose a new file."
+        )
+    meta = _ref_metadata(ref)
+    arrays = {name: getattr(ref, name) for name in ARRAYS}
+    if content_hash(meta, arrays) != ref.content_hash:
+        raise InvalidReferenceError("This reference does not match its own content hash.")
+    meta["content_hash"] = ref.content_hash
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # Written beside the target and renamed, so a reader never sees half a file.
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            zf.writestr(_entry("meta.json"), json.dumps(meta, indent=1, sort_keys=True))
+            for name in ARRAYS:
+                zf.writestr(_entry(f"{name}.npy"), _npy_bytes(arrays[name]))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _entry(name: str) -> zipfile.ZipInfo:
+    # A fixed timestamp: the same reference always gives the same bytes.
+    info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+    info.compress_type = zipfile.ZIP_DEFLATED
+    return info
+
+
+def load_reference(path: str | Path) -> Reference:
+    """Read a reference file and verify its content hash.
+
+    Raises:
+        FileNotFoundError: no such file.
+        InvalidReferenceError: not a BBT Vision reference, an unknown format version, or
+            content that does not match its hash (corrupted or edited).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"No reference file at {path}.")
+    foreign = InvalidReferenceError(f"{path.name} is not a BBT Vision reference file.")
+    try:
+        with zipfile.ZipFile(path) as zf:
+            meta = json.loads(zf.read("meta.json"))
+            if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+                raise foreign
+            arrays = {
+                name: np.load(io.BytesIO(zf.read(f"{name}.npy")), allow_pickle=False)
+                for name in ARRAYS
+            }
+    except InvalidReferenceError:
+        raise
+    except (zipfile.BadZipFile, KeyError, ValueError, OSError, EOFError) as exc:
+        log.info("reference %s unreadable: %s", path, exc)
+        raise InvalidReferenceError(
+            f"{path.name} is not a readable BBT Vision reference file (corrupted or foreign)."
+        ) from None
+    stored = meta.pop("content_hash", None)
+    if stored != content_hash(meta, arrays):
+        raise InvalidReferenceError(
+            f"{path.name} does not match its content hash: the file is corrupted or was edited. "
+            "Rebuild the reference or restore the original file."
+        )
+    try:
+        return assemble(meta, arrays, str(stored))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InvalidReferenceError(f"{path.name} has an unexpected layout ({exc}).") from None
+
+
+def save_healthy_angles(
+    path: str | Path, tables: Sequence[AngleTable], max_frames: int = 20000
+) -> None:
+    """Write a subsample of the healthy set's raw angles, for the report's distributions.
+
+    Args:
+        path: the .npz to write (``HEALTHY_ANGLES`` beside the reference file).
+        tables: the members' angle tables; values (T, 18) degrees, valid (T,) bool.
+        max_frames: at most this many valid frames, drawn without replacement (seed 0) and
+            kept in their original order.
+
+    The file holds one array ``values``: (n ≤ max_frames, 18) float32 degrees.
+    """
+    vals = [t.values[t.valid] for t in tables if len(t.values)]
+    allv = np.concatenate(vals) if vals else np.zeros((0, 18))
+    if len(allv) > max_frames:
+        idx = np.random.default_rng(0).choice(len(allv), max_frames, replace=False)
+        allv = allv[np.sort(idx)]
+    np.savez_compressed(path, values=allv.astype(np.float32))
+
+
+def load_healthy_angles(path: str | Path) -> np.ndarray:
+    """Read ``save_healthy_angles``' sample back.
+
+    Returns:
+        (n, 18) float32 degrees, ``kinematics.ANGLE_NAMES`` order.
+
+    Raises:
+        FileNotFoundError: no such file.
+        InvalidReferenceError: not a healthy-angle sample (no (n, 18) ``values`` array).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"No healthy-angle sample at {path}.")
+    bad = f"{path.name} is not a healthy-angle sample"
+    try:
+        data = np.load(path, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise InvalidReferenceError(f"{bad} (not an .npz file).")
+        with data as npz:
+            values = np.asarray(npz["values"])
+    except InvalidReferenceError:
+        raise
+    except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        raise InvalidReferenceError(f"{bad} ({exc}).") from None
+    if values.ndim != 2 or values.shape[1] != N_ANGLES:
+        raise InvalidReferenceError(
+            f"{path.name}: healthy angles must be (n, {N_ANGLES}), got {values.shape}."
+        )
+    return values
