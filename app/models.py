@@ -173,7 +173,7 @@ class Recording(Base):
     visit: Mapped[Visit | None] = relationship(back_populates="recordings")
     healthy_subject: Mapped[HealthySubject | None] = relationship(back_populates="recordings")
     camera_setup: Mapped[CameraSetup | None] = relationship()
-    calibration: Mapped[Calibration | None] = relationship(
+    calibration: Mapped[RecordingCalibration | None] = relationship(
         back_populates="recording", cascade="all, delete-orphan", uselist=False
     )
     angle_series: Mapped[AngleSeries | None] = relationship(
@@ -193,7 +193,7 @@ class Recording(Base):
         return self.status in (Status.done.value, Status.failed.value)
 
 
-class Calibration(Base):
+class RecordingCalibration(Base):
     __tablename__ = "calibrations"
     id: Mapped[int] = mapped_column(primary_key=True)
     recording_id: Mapped[int] = mapped_column(

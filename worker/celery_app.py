@@ -81,13 +81,6 @@ def _start_heartbeat(sender: Any = None, **_: Any) -> None:
     """File heartbeats, for brokers without remote control (the embedded filesystem one)."""
     name = getattr(sender, "hostname", None) or f"worker@{socket.gethostname()}-{os.getpid()}"
     threading.Thread(target=_heartbeat_loop, args=(name, _stop), daemon=True).start()
-    if get_settings().embedded_broker:
-        # The filesystem transport has no redelivery: a job whose worker died mid-run is gone
-        # from the queue. The embedded default runs one worker, so at its start any recording
-        # still marked as running is an orphan; send it again (the job is idempotent).
-        from worker import jobs
-
-        jobs.requeue_orphans()
 
 
 @signals.worker_shutdown.connect

@@ -5,12 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from app.config import get_settings
-
-if TYPE_CHECKING:
-    from worker.pipeline.analysis import AnalysisParams, Calibration
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,18 +21,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def analysis_params(args: argparse.Namespace) -> AnalysisParams:
-    params: AnalysisParams = get_settings().analysis_params(args.backend, args.workers)
-    return params
-
-
 def run(args: argparse.Namespace) -> int:
+    """--pitch wins; otherwise the automatic calibration (the box, then a printed marker),
+    uncalibrated if that fails. As in the web app, a low-confidence result is applied and
+    flagged (summary.json warns; calibrate by hand with ``bbt calibrate --method corners``).
+    """
     from tqdm import tqdm
 
-    from worker.pipeline import analysis, artifacts
+    from worker.pipeline.analyze_file import analyze_file
+    from worker.pipeline.camera import Calibration
 
     out = args.out or args.video.with_suffix(".bbt")
-    calibration = resolve_calibration(args)
+    given = None
+    if args.pitch is not None:
+        given = Calibration(args.pitch, args.roll, method="given", confidence=1.0)
     bar = tqdm(total=100, desc="analysing", unit="%", file=sys.stderr, leave=True,
                bar_format="{desc:<18} {bar} {n_fmt}% [{elapsed}<{remaining}]")  # fmt: skip
 
@@ -46,38 +44,15 @@ def run(args: argparse.Namespace) -> int:
         bar.refresh()
 
     try:
-        result = analysis.analyze(
-            args.video,
-            args.hand,
-            analysis_params(args),
-            calibration,
-            progress,
-        )
+        params = get_settings().analysis_params(args.backend, args.workers)
+        result = analyze_file(args.video, args.hand, out, params, given=given, progress=progress)
     finally:
         bar.close()
-    artifacts.write_analysis(result, out)
+    auto_error = result.calibration.details.get("auto_error")
+    if auto_error:
+        print(f"warning: automatic calibration failed: {auto_error}", file=sys.stderr)
     valid = int(result.angles.valid.sum())
     print(f"wrote {out}  ({valid}/{len(result.angles.valid)} frames tracked)")
     for w in result.warnings:
         print(f"warning: {w}", file=sys.stderr)
     return 0
-
-
-def resolve_calibration(args: argparse.Namespace) -> Calibration:
-    """--pitch wins; otherwise the automatic calibration (the box, then a printed marker),
-    uncalibrated if that fails. As in the web app, a low-confidence result is applied and
-    flagged (summary.json warns; calibrate by hand with ``bbt calibrate --method corners``).
-    """
-    from worker.pipeline.analysis import Calibration
-
-    if args.pitch is not None:
-        return Calibration(pitch_deg=args.pitch, roll_deg=args.roll, method="given", confidence=1.0)
-    from worker.pipeline.calibration import calibrate_automatically
-    from worker.pipeline.errors import CalibrationError
-
-    try:
-        cal: Calibration = calibrate_automatically(args.video)
-    except CalibrationError as exc:
-        print(f"warning: automatic calibration failed: {exc.reason}", file=sys.stderr)
-        return Calibration(pitch_deg=None, details={"auto_error": exc.reason})
-    return cal

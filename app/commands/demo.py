@@ -25,6 +25,7 @@ def run(args: argparse.Namespace) -> int:
             duration_s=args.seconds,
             say=lambda m: print(m, flush=True),
         )
+        session.commit()
     print(
         f"SYNTHETIC demo clinic loaded: reference {result.reference_version}, patients "
         f"{', '.join(result.patients)} ({result.recordings} recordings). Run `bbt serve`."

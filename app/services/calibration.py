@@ -19,15 +19,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from app import storage
 from app.config import Settings
-from app.models import Calibration, CameraSetup, Recording, Status, User
+from app.models import CameraSetup, Recording, RecordingCalibration, Status, User
+from app.services import analyses
+from worker.pipeline import artifacts
+from worker.pipeline.calibration import AUTOMATIC_METHODS
+from worker.pipeline.camera import LOW_CONFIDENCE
+from worker.pipeline.camera import Calibration as PipelineCalibration
 
 log = logging.getLogger(__name__)
-CALIBRATION_FRAME = "calibration_frame.jpg"  # worker.jobs.CALIBRATION_FRAME
-AUTOMATIC = ("auto", "marker")  # methods whose result a therapist should check
 
 
 class CalibrationFormError(ValueError):
@@ -38,22 +43,12 @@ class CalibrationFormError(ValueError):
         self.message = message
 
 
-def low_confidence_threshold() -> float:
-    """Below this an automatic result asks for manual calibration (the library's default)."""
-    from worker.pipeline.calibration import CalibrationParams
-
-    return float(CalibrationParams().min_confidence)
-
-
 def analysis_folder(recording: Recording, settings: Settings) -> Path | None:
-    if not recording.artifact_dir:
-        return None
-    p = Path(recording.artifact_dir)
-    return p if p.is_absolute() else settings.media_root / p
+    return storage.media_path(recording.artifact_dir, settings) if recording.artifact_dir else None
 
 
 def _video(recording: Recording, settings: Settings) -> Path | None:
-    path = settings.media_root / recording.video_path if recording.video_path else None
+    path = storage.media_path(recording.video_path, settings) if recording.video_path else None
     return path if path is not None and path.is_file() else None
 
 
@@ -66,15 +61,14 @@ def frame_path(recording: Recording, settings: Settings, *, extract: bool = Fals
     folder = analysis_folder(recording, settings)
     if folder is None or not folder.is_dir():
         return None
-    path = folder / CALIBRATION_FRAME
+    path = folder / artifacts.CALIBRATION_FRAME
     if path.is_file():
         return path
     video_path = _video(recording, settings)
     if not extract or video_path is None:
         return None
-    from worker import jobs
     from worker.pipeline import video
-    from worker.pipeline.analysis import Calibration as PipelineCalibration
+    from worker.pipeline.analyze_file import calibration_frame
     from worker.pipeline.errors import PipelineError
 
     details = dict(recording.calibration.details or {}) if recording.calibration else {}
@@ -82,8 +76,8 @@ def frame_path(recording: Recording, settings: Settings, *, extract: bool = Fals
         info = video.probe(video_path, video.VideoParams(min_duration_s=0.0, max_duration_s=1e9))
     except PipelineError:
         return None
-    rgb = jobs.calibration_frame(video_path, info, PipelineCalibration(None, details=details))
-    return jobs.write_calibration_frame(rgb, folder) if rgb is not None else None
+    rgb = calibration_frame(video_path, info, PipelineCalibration(None, details=details))
+    return artifacts.write_calibration_frame(rgb, folder) if rgb is not None else None
 
 
 @dataclass(frozen=True)
@@ -125,7 +119,7 @@ def calibration_view(*, recording: Recording, settings: Settings) -> Calibration
             "relative to the camera, not to gravity. Calibrate it by hand: click the box's four "
             "top-rim corners on the frame below."
         )
-    elif method in AUTOMATIC and (conf or 0.0) < low_confidence_threshold():
+    elif method in AUTOMATIC_METHODS and (conf or 0.0) < LOW_CONFIDENCE:
         banner = (
             f"The automatic calibration has low confidence ({conf or 0.0:.2f}). Check the box "
             "outline below; if it does not sit on the box's top rim, calibrate by hand by "
@@ -176,7 +170,7 @@ def parse_corners(text: str) -> list[float]:
     return values
 
 
-def _read_rgb(path: Path) -> Any:
+def _read_rgb(path: Path) -> np.ndarray:
     import cv2
 
     bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
@@ -185,11 +179,13 @@ def _read_rgb(path: Path) -> Any:
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
-def manual_calibration(*, recording: Recording, corners: list[float], settings: Settings) -> Any:
+def manual_calibration(
+    *, recording: Recording, corners: list[float], settings: Settings
+) -> PipelineCalibration:
     """Pitch and roll from four clicked corners on the stored frame (nothing is changed).
 
     Returns:
-        ``analysis.Calibration`` (method "corners").
+        the pipeline's Calibration (method "corners").
 
     Raises:
         CalibrationFormError: not analysed yet, no frame, or the library's CalibrationError reason.
@@ -210,10 +206,8 @@ def manual_calibration(*, recording: Recording, corners: list[float], settings: 
         raise CalibrationFormError(exc.reason) from None
 
 
-def _recalibrate_folder(folder: Path, cal: Any) -> None:
+def _recalibrate_folder(folder: Path, cal: PipelineCalibration) -> None:
     """``artifacts.recalibrate`` on a copy of ``folder``, swapped in when complete."""
-    from worker.pipeline import artifacts
-
     token = secrets.token_hex(6)
     work = folder.with_name(f"{folder.name}.recal-{token}")
     old = folder.with_name(f"{folder.name}.old-{token}")
@@ -230,7 +224,7 @@ def _recalibrate_folder(folder: Path, cal: Any) -> None:
 
 def apply_manual_calibration(
     session: Session, *, recording: Recording, corners: list[float], settings: Settings
-) -> Calibration:
+) -> RecordingCalibration:
     """Compute, apply (angles rewritten, no pose re-run) and store a manual calibration.
 
     The recording's Calibration and AngleSeries rows are updated (not committed); the caller
@@ -239,8 +233,6 @@ def apply_manual_calibration(
     Raises:
         CalibrationFormError: the corners are refused; nothing was changed.
     """
-    from worker.jobs import apply_summary
-
     cal = manual_calibration(recording=recording, corners=corners, settings=settings)
     folder = analysis_folder(recording, settings)
     assert folder is not None
@@ -251,20 +243,19 @@ def apply_manual_calibration(
         raise CalibrationFormError(
             "The stored analysis could not be recalibrated; retry the analysis."
         ) from None
-    apply_summary(session, recording=recording, folder=folder)
+    analyses.store(session, recording=recording, folder=folder)
     assert recording.calibration is not None
     return recording.calibration
 
 
 def rescore_target(session: Session, *, recording: Recording) -> int | None:
     """The active reference to re-score a patient recording against, or None."""
-    from app.models import ReferenceSet, RefStatus
+    from app.services.scores import active_reference
 
     if recording.visit_id is None or recording.status != Status.done.value:
         return None
-    return session.scalar(
-        select(ReferenceSet.id).where(ReferenceSet.status == RefStatus.active.value)
-    )
+    active = active_reference(session)
+    return active.id if active is not None else None
 
 
 # ---- saved camera setups --------------------------------------------------------------------
@@ -278,7 +269,6 @@ def save_camera_setup(
     session: Session, *, recording: Recording, name: str, user: User | None
 ) -> CameraSetup:
     """Store the recording's calibration as a named camera setup (added, not committed)."""
-    from worker.pipeline.analysis import Calibration as PipelineCalibration
     from worker.pipeline.calibration.setups import setup_from_calibration
     from worker.pipeline.errors import CalibrationError
 

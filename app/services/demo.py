@@ -16,9 +16,10 @@ from pathlib import Path
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.config import get_settings
-from app.models import HealthySubject, Patient, Recording, ReferenceSet, RefStatus, Status, Visit
-from app.services import references
+from app import storage
+from app.models import HealthySubject, Patient, Recording, ReferenceSet, Status, Visit
+from app.services import analyses, reference_builds, references, scores
+from worker.pipeline import synth
 
 log = logging.getLogger(__name__)
 Say = Callable[[str], None]
@@ -36,19 +37,11 @@ def _manifest_rows(manifest: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-def _rel(path: Path) -> str:
-    root = get_settings().media_root
-    p = path.resolve()
-    return str(p.relative_to(root)) if p.is_relative_to(root) else str(p)
-
-
 def add_synthetic_healthy(
     session: Session, *, out_dir: Path, subjects: int, seed: int, duration_s: float
 ) -> list[int]:
-    """Synthetic healthy subjects, one analysed recording each; returns the recording ids."""
-    from worker import jobs
-    from worker.pipeline import synth
-
+    """Synthetic healthy subjects, one analysed recording each; returns the recording ids
+    (added, not committed)."""
     manifest = synth.write_synthetic_set(
         out_dir, subjects, "healthy", 0.0, seed, duration_s=duration_s, plot=False
     )
@@ -68,34 +61,27 @@ def add_synthetic_healthy(
             status=Status.done.value,
             progress=1.0,
             synthetic=True,
-            artifact_dir=_rel(folder),
+            artifact_dir=storage.stored_path(folder),
         )
         session.add(rec)
+        analyses.store(session, recording=rec, folder=folder)
         session.flush()
         ids.append(rec.id)
-    session.commit()
-    for rid in ids:
-        got = session.get(Recording, rid)
-        assert got is not None and got.artifact_dir is not None
-        jobs.store_analysis(rid, jobs.media_path(got.artifact_dir))
     return ids
 
 
 def build_and_activate(session: Session, *, recording_ids: list[int]) -> ReferenceSet:
-    """Build a reference from these healthy recordings in this process, then activate it."""
-    from worker import jobs
-
+    """Build a reference from these healthy recordings in this process, then activate it
+    (not committed)."""
     ref = references.create_reference_set(
         session, recording_ids=recording_ids, user=None, synthetic=True
     )
-    session.commit()
-    status = jobs.run_reference_build(ref.id)
-    session.expire_all()
-    ref = session.get(ReferenceSet, ref.id)  # type: ignore[assignment]
-    if status != "ready" or ref is None:
-        raise RuntimeError(f"reference build failed: {ref.error_reason if ref else status}")
+    session.flush()
+    try:
+        reference_builds.build_now(session, row=ref)
+    except ValueError as exc:
+        raise RuntimeError(f"reference build failed: {exc}") from exc
     references.activate(session, reference=ref)
-    session.commit()
     return ref
 
 
@@ -113,10 +99,9 @@ def add_synthetic_patient(
 ) -> Patient:
     """A synthetic patient with one visit per severity, both hands recorded at each visit.
 
-    The more-impaired (affected) hand gets the severity, the other hand a fifth of it.
+    The more-impaired (affected) hand gets the severity, the other hand a fifth of it. Each
+    recording is scored against the active reference, if any (added, not committed).
     """
-    from worker import jobs
-    from worker.pipeline import synth
 
     patient = Patient(
         code=code,
@@ -131,7 +116,7 @@ def add_synthetic_patient(
     session.flush()
     start = start or dt.date.today() - dt.timedelta(days=60)
     other = "left" if affected_side == "right" else "right"
-    rec_ids: list[int] = []
+    recordings: list[Recording] = []
     for k, severity in enumerate(severities):
         visit = Visit(
             patient_id=patient.id,
@@ -155,22 +140,16 @@ def add_synthetic_patient(
                 block_count=round(58 * (1 - 0.8 * sev)),
                 status=Status.done.value,
                 progress=1.0,
-                artifact_dir=_rel(manifest.parent / row["folder"]),
+                artifact_dir=storage.stored_path(manifest.parent / row["folder"]),
             )
             session.add(rec)
+            analyses.store(session, recording=rec, folder=manifest.parent / row["folder"])
             session.flush()
-            rec_ids.append(rec.id)
-    session.commit()
-    active = session.scalar(
-        select(ReferenceSet).where(ReferenceSet.status == RefStatus.active.value)
-    )
-    for rid in rec_ids:
-        got = session.get(Recording, rid)
-        assert got is not None and got.artifact_dir is not None
-        jobs.store_analysis(rid, jobs.media_path(got.artifact_dir))
-        if active is not None:
-            jobs.run_scoring(rid, active.id)
-    session.expire_all()
+            recordings.append(rec)
+    active = scores.active_reference(session)
+    if active is not None:
+        for rec in recordings:
+            scores.score(session, recording=rec, reference=active)
     return patient
 
 
@@ -181,9 +160,10 @@ def load_demo(
     duration_s: float = 40.0,
     say: Say | None = None,
 ) -> DemoResult:
-    """The whole synthetic clinic: healthy reference (built, active) + two patients × 3 visits."""
+    """The whole synthetic clinic: healthy reference (built, active) + two patients × 3 visits,
+    in the caller's transaction (the caller commits; nothing is stored if any step fails)."""
     say = say or (lambda _m: None)
-    out = get_settings().media_root / "demo"
+    out = storage.media_root() / "demo"
     if session.scalar(select(Patient.id).where(Patient.code == "SYN-P01")) is not None:
         raise ValueError("the demo clinic is already loaded (patient SYN-P01 exists)")
     say(f"writing {healthy_subjects} synthetic healthy recordings")

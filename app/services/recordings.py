@@ -18,6 +18,7 @@ from pathlib import Path
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from app import storage
 from app.config import Settings
 from app.models import SIDES, CameraSetup, HealthySubject, Recording, Status, User, Visit, utcnow
 
@@ -40,7 +41,7 @@ class UploadMeta:
     hand: str
     side: str | None
     block_count: int | None
-    filename: str
+    suffix: str  # the video's file extension (".mp4" when unknown)
     camera_setup_id: int | None = None
 
 
@@ -154,7 +155,7 @@ def create_recording(
                 f"This file was already uploaded (recording #{dup.id}).", 409, existing_id=dup.id
             )
         media = probe_upload(stored, settings=settings)
-        dest = settings.media_root / "videos" / f"{stored.sha256}{meta.filename}"
+        dest = storage.video_path(stored.sha256, meta.suffix, settings)
         dest.parent.mkdir(parents=True, exist_ok=True)
         os.replace(stored.path, dest)
     finally:
@@ -166,7 +167,7 @@ def create_recording(
         side=meta.side,
         block_count=meta.block_count,
         video_sha256=stored.sha256,
-        video_path=str(dest.relative_to(settings.media_root)),
+        video_path=storage.stored_path(dest, settings),
         size_bytes=stored.size,
         media=media,
         status=Status.queued.value,
@@ -182,8 +183,8 @@ def delete_recording(session: Session, *, recording: Recording, settings: Settin
     """Delete the row (scores, calibration, angles cascade), its video and its analysis folder."""
     import shutil
 
-    paths = [settings.media_root / recording.video_path] if recording.video_path else []
-    analysis = settings.media_root / "analyses" / str(recording.id)
+    paths = [storage.media_path(recording.video_path, settings)] if recording.video_path else []
+    analysis = storage.analysis_dir(recording.id, settings)
     session.delete(recording)
     session.flush()
     for p in paths:

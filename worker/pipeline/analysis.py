@@ -20,9 +20,17 @@ from typing import Any, TypeVar
 import numpy as np
 
 from worker.pipeline import video
+from worker.pipeline.camera import LOW_CONFIDENCE, Calibration
 from worker.pipeline.errors import NoPersonError, PoseError
 from worker.pipeline.kinematics import Angles, KinematicsParams, compute_angles
-from worker.pipeline.pose.base import BODY_INDEX, Hand, PoseFrame, PoseSequence, create_estimator
+from worker.pipeline.pose.base import (
+    BODY_INDEX,
+    Hand,
+    PoseEstimator,
+    PoseFrame,
+    PoseSequence,
+    create_estimator,
+)
 
 log = logging.getLogger(__name__)
 
@@ -57,23 +65,6 @@ class AnalysisParams:
 
 
 @dataclass(frozen=True)
-class Calibration:
-    """Camera orientation used for gravity alignment.
-
-    Attributes:
-        pitch_deg: optical axis below horizontal; roll_deg: about the optical axis.
-        method: "given", "uncalibrated", or a calibration method name.
-        confidence: in [0, 1]; 0 when uncalibrated.
-    """
-
-    pitch_deg: float | None
-    roll_deg: float = 0.0
-    method: str = "uncalibrated"
-    confidence: float = 0.0
-    details: dict[str, Any] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
 class Analysis:
     """Result of `analyze`: the media facts, poses, angles, previews and warnings."""
 
@@ -87,10 +78,10 @@ class Analysis:
 
 
 # Models are slow to create: one estimator per (backend, options) per process, reused.
-_estimators: dict[tuple[str, tuple[tuple[str, Any], ...]], Any] = {}
+_estimators: dict[tuple[str, tuple[tuple[str, Any], ...]], PoseEstimator] = {}
 
 
-def get_estimator(backend: str, options: tuple[tuple[str, Any], ...] = ()) -> Any:
+def get_estimator(backend: str, options: tuple[tuple[str, Any], ...] = ()) -> PoseEstimator:
     """The process-wide estimator for this backend (created on first use)."""
     key = (backend, options)
     if key not in _estimators:
@@ -194,8 +185,9 @@ def analyze(
     params: AnalysisParams | None = None,
     calibration: Calibration | None = None,
     progress: Progress | None = None,
+    info: video.MediaInfo | None = None,
 ) -> Analysis:
-    """Analyse one recording of the tested ``hand``.
+    """Analyse one recording of the tested ``hand`` (stages 3-4; no files written).
 
     Args:
         path: the video file.
@@ -203,6 +195,7 @@ def analyze(
         params: stage parameters.
         calibration: camera pitch/roll; ``None`` = uncalibrated (pitch 0, flagged).
         progress: called as ``progress(stage, fraction)``.
+        info: ``video.probe(path, params.video)``, when the caller has probed already.
 
     Raises:
         VideoError subclasses for bad files; NoPersonError when nobody is ever found;
@@ -212,7 +205,7 @@ def analyze(
     calibration = calibration or Calibration(pitch_deg=None)
     if progress:
         progress("video", 0.0)
-    info = video.probe(path, params.video)
+    info = info or video.probe(path, params.video)
     pose, previews, version = estimate_poses(path, info, hand, params, progress)
     if len(pose) == 0:
         raise PoseError("No frames could be analysed in this video.")
@@ -245,20 +238,20 @@ def analyze(
 
 
 UNCALIBRATED = "Uncalibrated:"
-LOW_CONFIDENCE = "Low-confidence calibration"
+LOW_CONFIDENCE_WARNING = "Low-confidence calibration"
 
 
 def calibration_warning(angles: Angles, calibration: Calibration) -> str | None:
     """The warning about the calibration applied, if any (starts with one of the prefixes
-    UNCALIBRATED / LOW_CONFIDENCE, so it can be replaced after a re-calibration)."""
+    UNCALIBRATED / LOW_CONFIDENCE_WARNING, so it can be replaced after a re-calibration)."""
     if not angles.calibrated:
         return (
             f"{UNCALIBRATED} camera pitch unknown, so the trunk angle is relative to the camera, "
             "not to gravity. Calibrate by hand on the box corners."
         )
-    if calibration.confidence < 0.5:
+    if calibration.confidence < LOW_CONFIDENCE:
         return (
-            f"{LOW_CONFIDENCE} ({calibration.method}, {calibration.confidence:.2f}); "
+            f"{LOW_CONFIDENCE_WARNING} ({calibration.method}, {calibration.confidence:.2f}); "
             "check the box outline or calibrate by hand."
         )
     return None

@@ -5,25 +5,33 @@ keypoints.npz   camera-frame and gravity-aligned 3D keypoints, 2D keypoints, sco
 summary.json    media facts, backend + versions, calibration, frame counts, per-angle
                 median and range, warnings; "synthetic": true for generated data
 overlays/       a few PNG frames with skeleton and hand drawn; angles.png, the time series
+calibration_frame.jpg   the frame the calibration used, at the recording's own size (clicked
+                box corners are in its pixels)
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from worker.pipeline.kinematics import ANGLE_NAMES, Angles
+from worker.pipeline.camera import Calibration
+from worker.pipeline.kinematics import ANGLE_NAMES, Angles, KinematicsParams
 from worker.pipeline.pose.base import BODY_JOINTS, HAND_JOINTS, PoseSequence
+
+if TYPE_CHECKING:
+    from worker.pipeline.analysis import Analysis
 
 SCHEMA = "bbt-analysis/1"
 ANGLES_CSV = "angles.csv"
 KEYPOINTS_NPZ = "keypoints.npz"
 SUMMARY_JSON = "summary.json"
+CALIBRATION_FRAME = "calibration_frame.jpg"
 CSV_COLUMNS = ("time_s", "valid", *(f"{n}_deg" for n in ANGLE_NAMES))
 
 
@@ -116,7 +124,9 @@ def read_summary(folder: str | Path) -> dict[str, Any]:
     return data
 
 
-def write_analysis(result: Any, out_dir: str | Path, extra: dict[str, Any] | None = None) -> Path:
+def write_analysis(
+    result: Analysis, out_dir: str | Path, extra: dict[str, Any] | None = None
+) -> Path:
     """Write an ``analysis.Analysis`` as an analysis folder; returns the folder.
 
     ``extra`` is merged into summary.json (e.g. {"synthetic": true}).
@@ -147,7 +157,7 @@ def write_analysis(result: Any, out_dir: str | Path, extra: dict[str, Any] | Non
     return out
 
 
-def _calibration_block(cal: Any, angles: Angles) -> dict[str, Any]:
+def _calibration_block(cal: Calibration, angles: Angles) -> dict[str, Any]:
     return {
         "pitch_deg": cal.pitch_deg,
         "roll_deg": cal.roll_deg,
@@ -166,6 +176,17 @@ def _frames_block(angles: Angles) -> dict[str, Any]:
         "valid_fraction": round(float(angles.valid.mean()), 4) if n else 0.0,
         "fps": float(1.0 / np.median(np.diff(angles.times_s))) if n > 1 else None,
     }
+
+
+def write_calibration_frame(rgb: np.ndarray, folder: str | Path) -> Path:
+    """Save the calibration frame (H, W, 3) RGB uint8 as a JPEG at its own size."""
+    import cv2
+
+    out = Path(folder) / CALIBRATION_FRAME
+    tmp = out.with_suffix(".tmp.jpg")
+    cv2.imwrite(str(tmp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90])
+    os.replace(tmp, out)
+    return out
 
 
 def read_pose(folder: str | Path) -> PoseSequence:
@@ -189,7 +210,9 @@ def read_pose(folder: str | Path) -> PoseSequence:
         )
 
 
-def recalibrate(folder: str | Path, calibration: Any, params: Any = None) -> Angles:
+def recalibrate(
+    folder: str | Path, calibration: Calibration, params: KinematicsParams | None = None
+) -> Angles:
     """Apply a new calibration to an analysed recording without re-running pose.
 
     Only the gravity alignment changes (so only the trunk angle and the world keypoints):
@@ -198,11 +221,11 @@ def recalibrate(folder: str | Path, calibration: Any, params: Any = None) -> Ang
 
     Args:
         folder: an analysis folder written by ``write_analysis``.
-        calibration: ``analysis.Calibration`` (e.g. from clicked box corners).
-        params: ``kinematics.KinematicsParams``; defaults when None.
+        calibration: the new calibration (e.g. from clicked box corners).
+        params: tracking thresholds; defaults when None.
     """
     from worker.pipeline import render
-    from worker.pipeline.analysis import LOW_CONFIDENCE, UNCALIBRATED, calibration_warning
+    from worker.pipeline.analysis import LOW_CONFIDENCE_WARNING, UNCALIBRATED, calibration_warning
     from worker.pipeline.kinematics import compute_angles
 
     folder = Path(folder)
@@ -218,7 +241,9 @@ def recalibrate(folder: str | Path, calibration: Any, params: Any = None) -> Ang
     summary["angles"] = angle_stats(angles)
     # Only the calibration warning changes; the others (tracking, synthetic...) stay.
     kept = [
-        w for w in summary.get("warnings", []) if not w.startswith((UNCALIBRATED, LOW_CONFIDENCE))
+        w
+        for w in summary.get("warnings", [])
+        if not w.startswith((UNCALIBRATED, LOW_CONFIDENCE_WARNING))
     ]
     new = calibration_warning(angles, calibration)
     summary["warnings"] = ([new] if new else []) + kept

@@ -1,10 +1,6 @@
 """Stage 4, kinematics: gravity-align keypoints and compute the 18 joint angles (DESIGN §3.4).
 
-Axes. Camera frame (OpenCV): x right, y down, z forward along the optical axis. World frame:
-x right, y down along gravity, z horizontal forward; "up" is (0, -1, 0). A camera pitched
-down by ``p`` degrees and rolled by ``r`` about its optical axis has orientation
-``R = R_x(-p) @ R_z(r)``: world = R @ camera. Roll is positive when the camera turns clockwise
-as seen from behind it (the scene then looks turned anticlockwise in the image).
+Axes and the camera's orientation: ``worker.pipeline.camera``.
 
 Angles are unsigned 3D angles between adjacent segment vectors, in degrees, 0 = straight.
 """
@@ -15,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from worker.pipeline.camera import camera_to_world
 from worker.pipeline.pose.base import BODY_INDEX, HAND_JOINTS, Hand, PoseSequence
 
 FINGER_ANGLES: tuple[str, ...] = (
@@ -48,26 +45,6 @@ def _finger_triplets() -> list[tuple[int, int, int, int]]:
 
 # For each finger angle: segment u = p[b] - p[a], segment v = p[d] - p[c].
 FINGER_SEGMENTS = np.array(_finger_triplets())
-
-
-def camera_to_world(pitch_deg: float, roll_deg: float = 0.0) -> np.ndarray:
-    """Rotation taking camera-frame vectors to the gravity-aligned world frame.
-
-    Args:
-        pitch_deg: optical axis below the horizontal, degrees (positive = looking down).
-        roll_deg: rotation about the optical axis, degrees (convention in the module docstring).
-
-    Returns:
-        (3, 3) rotation R with world = R @ camera.
-
-    Example:
-        >>> np.round(camera_to_world(30.0) @ [0, 0, 1], 3)  # optical axis points 30° down
-        array([0.   , 0.5  , 0.866])
-    """
-    p, r = np.radians(pitch_deg), np.radians(roll_deg)
-    rx = np.array([[1, 0, 0], [0, np.cos(-p), -np.sin(-p)], [0, np.sin(-p), np.cos(-p)]])
-    rz = np.array([[np.cos(r), -np.sin(r), 0], [np.sin(r), np.cos(r), 0], [0, 0, 1]])
-    return rx @ rz
 
 
 def align_to_gravity(points: np.ndarray, pitch_deg: float, roll_deg: float = 0.0) -> np.ndarray:

@@ -33,19 +33,24 @@ log = logging.getLogger(__name__)
 av.logging.set_level(av.logging.ERROR)
 
 
+# The pipeline's timeline: every frame index (pose, calibration, clicked corners) counts frames
+# resampled to this rate (the paper standardises to 22 fps).
+TIMELINE_FPS = 22.0
+
+
 @dataclass(frozen=True)
 class VideoParams:
     """Acceptance rules and resampling for recordings.
 
     Attributes:
-        fps: output frame rate (the paper standardises to 22 fps).
+        fps: output frame rate (``TIMELINE_FPS``).
         min_duration_s: shorter recordings are rejected (a BBT takes 60 s per hand).
         max_duration_s: longer recordings are rejected (configurable; default 5 min).
         min_side_px: smallest accepted short side after rotation.
         max_side_px: largest accepted long side (8K and up is refused).
     """
 
-    fps: float = 22.0
+    fps: float = TIMELINE_FPS
     min_duration_s: float = 3.0
     max_duration_s: float = 300.0
     min_side_px: int = 160

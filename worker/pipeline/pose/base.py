@@ -187,12 +187,23 @@ BACKENDS: Registry[PoseEstimator] = Registry(
 )
 available_backends = BACKENDS.names
 create_estimator = BACKENDS.create
+_QUEUES: dict[str, str] = {}
 
 
-def register(name: str) -> Callable[[PoseFactory], PoseFactory]:
-    """Decorator: make a backend constructible by name (``create_estimator(name)``)."""
+def register(name: str, *, queue: str = "default") -> Callable[[PoseFactory], PoseFactory]:
+    """Decorator: make a backend constructible by name (``create_estimator(name)``).
+
+    ``queue`` is the worker queue its jobs go to: "default" (CPU workers) or "gpu".
+    """
 
     def deco(factory: PoseFactory) -> PoseFactory:
+        _QUEUES[name] = queue
         return BACKENDS.register(name, factory)
 
     return deco
+
+
+def backend_queue(name: str) -> str:
+    """The queue a backend declared (without creating it, so no model is loaded)."""
+    BACKENDS.names()  # registers the built-in backends
+    return _QUEUES.get(name, "default")

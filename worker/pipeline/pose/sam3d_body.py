@@ -293,6 +293,6 @@ def _load(
     return estimator, version
 
 
-@register("sam3d_body")
+@register("sam3d_body", queue="gpu")
 def _factory(**options: object) -> SAM3DBodyPoseEstimator:
     return SAM3DBodyPoseEstimator(**options)  # type: ignore[arg-type]
