@@ -1,17 +1,27 @@
-"""Request dependencies as ``Annotated`` aliases: routes take SessionDep, CurrentUser, AdminUser."""
+"""Request dependencies as ``Annotated`` aliases: routes take SessionDep, CurrentUser, AdminUser,
+and the row a path names (PatientDep, VisitDep, RecordingDep, ...), already checked: 404 when it
+does not exist, 403 when this user may not see it.
+
+An entity dependency takes the user dependency it needs itself, so the login (or admin) check
+always runs before the lookup: an anonymous visitor is sent to the login page, never told
+whether a row exists.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import Annotated
+from typing import Annotated, TypeVar
 
 from fastapi import Depends, HTTPException, Request
 from sqlalchemy.orm import Session
+from starlette.datastructures import FormData
 
 from app.config import Settings, get_settings
 from app.db import get_sessionmaker
-from app.models import User
+from app.models import HealthySubject, Patient, Recording, ReferenceSet, User, Visit
 from app.security import CSRF_FIELD, CSRF_HEADER, SAFE_METHODS, csrf_ok
+
+T = TypeVar("T")
 
 
 class LoginRequiredError(Exception):
@@ -50,6 +60,60 @@ def get_admin_user(user: CurrentUser) -> User:
 
 
 AdminUser = Annotated[User, Depends(get_admin_user)]
+
+
+def _row(session: Session, model: type[T], ident: int, what: str) -> T:
+    row = session.get(model, ident)
+    if row is None:
+        raise HTTPException(404, f"No such {what}.")
+    return row
+
+
+def patient_or_404(session: SessionDep, user: CurrentUser, patient_id: int) -> Patient:
+    return _row(session, Patient, patient_id, "patient")
+
+
+def visit_or_404(session: SessionDep, user: CurrentUser, visit_id: int) -> Visit:
+    return _row(session, Visit, visit_id, "visit")
+
+
+def recording_or_404(session: SessionDep, user: CurrentUser, recording_id: int) -> Recording:
+    """Any user's patient recordings; a healthy subject's recordings are admin-only (403)."""
+    rec = _row(session, Recording, recording_id, "recording")
+    if rec.healthy_subject_id is not None and not user.is_admin:
+        raise HTTPException(403, "Healthy reference recordings are for admins.")
+    return rec
+
+
+def healthy_subject_or_404(
+    session: SessionDep, admin: AdminUser, subject_id: int
+) -> HealthySubject:
+    return _row(session, HealthySubject, subject_id, "healthy subject")
+
+
+def reference_or_404(session: SessionDep, admin: AdminUser, reference_id: int) -> ReferenceSet:
+    return _row(session, ReferenceSet, reference_id, "reference version")
+
+
+def user_or_404(session: SessionDep, admin: AdminUser, user_id: int) -> User:
+    """Another account, as an admin manages it."""
+    return _row(session, User, user_id, "user")
+
+
+PatientDep = Annotated[Patient, Depends(patient_or_404)]
+VisitDep = Annotated[Visit, Depends(visit_or_404)]
+RecordingDep = Annotated[Recording, Depends(recording_or_404)]
+HealthySubjectDep = Annotated[HealthySubject, Depends(healthy_subject_or_404)]
+ReferenceSetDep = Annotated[ReferenceSet, Depends(reference_or_404)]
+ManagedUser = Annotated[User, Depends(user_or_404)]
+
+
+async def form_data(request: Request) -> FormData:
+    """The url-encoded form (parsed once per request; ``csrf_protect`` may have read it)."""
+    return await request.form()
+
+
+FormDep = Annotated[FormData, Depends(form_data)]
 
 
 async def csrf_protect(request: Request) -> None:

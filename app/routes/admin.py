@@ -2,21 +2,37 @@
 
 from __future__ import annotations
 
-from typing import Any
-
-from fastapi import APIRouter, HTTPException, Request
+from fastapi import APIRouter, Request
 from fastapi.responses import RedirectResponse, Response
 
-from app.deps import AdminUser, CsrfDep, SessionDep, SettingsDep
-from app.models import HealthySubject, ReferenceSet, User
-from app.routes.patients import _form
+from app.deps import (
+    AdminUser,
+    CsrfDep,
+    FormDep,
+    HealthySubjectDep,
+    ManagedUser,
+    ReferenceSetDep,
+    SessionDep,
+    SettingsDep,
+)
 from app.routes.recordings import receive_upload
+from app.schemas import (
+    FormError,
+    HealthySubjectForm,
+    ReferenceBuildForm,
+    UserActiveForm,
+    UserForm,
+)
 from app.services import audit, calibration, jobs, references, results, users
-from app.services.patients import FormError
 from app.services.users import UserError
 from app.templating import flash, render
 
 router = APIRouter(prefix="/admin", dependencies=[CsrfDep])
+AUDIT_PAGE = 200
+
+
+def _back(path: str) -> RedirectResponse:
+    return RedirectResponse(path, status_code=303)
 
 
 @router.get("/users")
@@ -25,59 +41,42 @@ def user_list(request: Request, session: SessionDep, admin: AdminUser) -> Respon
 
 
 @router.post("/users")
-async def user_create(request: Request, session: SessionDep, admin: AdminUser) -> Response:
-    form = await _form(request)
+def user_create(request: Request, session: SessionDep, admin: AdminUser, form: FormDep) -> Response:
+    data = UserForm.parse(form)
+    password = data.password or users.new_password()
     try:
-        password = form.get("password") or users.new_password()
-        u = users.create_user(
-            session,
-            email=form.get("email", ""),
-            password=password,
-            role=form.get("role", "therapist"),
-        )
+        u = users.create_user(session, email=data.email, password=password, role=data.role)
     except UserError as exc:
         session.rollback()
         flash(request, str(exc), "error")
-        return RedirectResponse("/admin/users", status_code=303)
+        return _back("/admin/users")
     audit.record(session, user=admin, action="create", object_type="user", object_id=u.id)
     session.commit()
-    shown = None if form.get("password") else password
-    return render(
-        request,
-        "admin_users.html",
-        {"users": users.list_users(session), "new": {"email": u.email, "password": shown}},
-    )
+    # a generated password is shown once, on this response; a chosen one never
+    new = {"email": u.email, "password": None if data.password else password}
+    return render(request, "admin_users.html", {"users": users.list_users(session), "new": new})
 
 
 @router.post("/users/{user_id}/active")
-async def user_set_active(
-    request: Request, session: SessionDep, admin: AdminUser, user_id: int
+def user_set_active(
+    request: Request, session: SessionDep, admin: AdminUser, target: ManagedUser, form: FormDep
 ) -> Response:
-    u = session.get(User, user_id)
-    if u is None:
-        raise HTTPException(404, "No such user.")
-    form = await _form(request)
-    active = form.get("active") == "1"
+    active = UserActiveForm.parse(form).active
     try:
-        users.set_active(session, user=u, active=active, by=admin)
+        users.set_active(session, user=target, active=active, by=admin)
     except UserError as exc:
         flash(request, str(exc), "error")
-        return RedirectResponse("/admin/users", status_code=303)
-    audit.record(
-        session,
-        user=admin,
-        action="enable" if active else "disable",
-        object_type="user",
-        object_id=u.id,
-    )
+        return _back("/admin/users")
+    action = "enable" if active else "disable"
+    audit.record(session, user=admin, action=action, object_type="user", object_id=target.id)
     session.commit()
-    return RedirectResponse("/admin/users", status_code=303)
+    return _back("/admin/users")
 
 
 @router.get("/audit")
 def audit_log(request: Request, session: SessionDep, admin: AdminUser, page: int = 1) -> Response:
     page = max(page, 1)
-    events = audit.recent(session, limit=200, offset=(page - 1) * 200)
+    events = audit.recent(session, limit=AUDIT_PAGE, offset=(page - 1) * AUDIT_PAGE)
     return render(request, "admin_audit.html", {"events": events, "page": page})
 
 
@@ -87,116 +86,95 @@ def healthy_list(request: Request, session: SessionDep, admin: AdminUser) -> Res
 
 
 @router.post("/healthy")
-async def healthy_create(request: Request, session: SessionDep, admin: AdminUser) -> Response:
-    form = await _form(request)
+def healthy_create(
+    request: Request, session: SessionDep, admin: AdminUser, form: FormDep
+) -> Response:
     try:
-        subj = references.apply_subject_form(session, form=form)
+        subj = references.create_subject(session, data=HealthySubjectForm.parse(form))
     except FormError as exc:
         session.rollback()
         flash(request, str(exc), "error")
-        return RedirectResponse("/admin/healthy", status_code=303)
+        return _back("/admin/healthy")
     audit.record(
         session, user=admin, action="create", object_type="healthy_subject", object_id=subj.id
     )
     session.commit()
-    return RedirectResponse(f"/admin/healthy/{subj.id}", status_code=303)
-
-
-def _subject(session: SessionDep, subject_id: int) -> HealthySubject:
-    subj = session.get(HealthySubject, subject_id)
-    if subj is None:
-        raise HTTPException(404, "No such healthy subject.")
-    return subj
+    return _back(f"/admin/healthy/{subj.id}")
 
 
 @router.get("/healthy/{subject_id}")
-def healthy_page(
-    request: Request, session: SessionDep, admin: AdminUser, subject_id: int
-) -> Response:
+def healthy_page(request: Request, session: SessionDep, subject: HealthySubjectDep) -> Response:
     setups = calibration.list_camera_setups(session)
-    ctx = {"subject": _subject(session, subject_id), "camera_setups": setups}
-    return render(request, "admin_subject.html", ctx)
+    return render(request, "admin_subject.html", {"subject": subject, "camera_setups": setups})
 
 
 @router.post("/healthy/{subject_id}/recordings")
 async def healthy_upload(
-    request: Request, session: SessionDep, settings: SettingsDep, admin: AdminUser, subject_id: int
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    admin: AdminUser,
+    subject: HealthySubjectDep,
 ) -> Response:
-    subj = _subject(session, subject_id)
-    return await receive_upload(request, session, settings, admin, healthy=subj)
+    return await receive_upload(request, session, settings, admin, healthy=subject)
 
 
 @router.get("/references")
 def reference_list(request: Request, session: SessionDep, admin: AdminUser) -> Response:
-    return render(
-        request,
-        "admin_references.html",
-        {
-            "references": references.list_references(session),
-            "recordings": references.analysed_healthy_recordings(session),
-        },
-    )
+    ctx = {
+        "references": references.list_references(session),
+        "recordings": references.analysed_healthy_recordings(session),
+    }
+    return render(request, "admin_references.html", ctx)
 
 
 @router.post("/references")
-async def reference_build(request: Request, session: SessionDep, admin: AdminUser) -> Response:
-    form = await request.form()
-    ids = [int(v) for v in form.getlist("recording_id") if isinstance(v, str) and v.isdigit()]
+def reference_build(
+    request: Request, session: SessionDep, admin: AdminUser, form: FormDep
+) -> Response:
+    ids = ReferenceBuildForm.parse(form).recording_id
     try:
         ref = references.create_reference_set(session, recording_ids=ids, user=admin)
     except FormError as exc:
         session.rollback()
         flash(request, str(exc), "error")
-        return RedirectResponse("/admin/references", status_code=303)
+        return _back("/admin/references")
     audit.record(session, user=admin, action="build", object_type="reference", object_id=ref.id)
-    session.commit()
+    session.commit()  # the row exists before the job does
     jobs.enqueue_reference_build(reference_set_id=ref.id)
-    return RedirectResponse(f"/admin/references/{ref.id}", status_code=303)
-
-
-def _reference(session: SessionDep, reference_id: int) -> ReferenceSet:
-    ref = session.get(ReferenceSet, reference_id)
-    if ref is None:
-        raise HTTPException(404, "No such reference version.")
-    return ref
+    return _back(f"/admin/references/{ref.id}")
 
 
 @router.get("/references/{reference_id}")
-def reference_page(
-    request: Request, session: SessionDep, admin: AdminUser, reference_id: int
-) -> Response:
-    ref = _reference(session, reference_id)
-    ctx: dict[str, Any] = {"ref": ref, "members": ref.members}
-    ctx.update(results.reference_figures(ref))
+def reference_page(request: Request, session: SessionDep, ref: ReferenceSetDep) -> Response:
+    ctx = results.reference_context(session, reference=ref)
     return render(request, "admin_reference.html", ctx)
 
 
 @router.post("/references/{reference_id}/activate")
 def reference_activate(
-    request: Request, session: SessionDep, admin: AdminUser, reference_id: int
+    request: Request, session: SessionDep, admin: AdminUser, ref: ReferenceSetDep
 ) -> Response:
-    ref = _reference(session, reference_id)
     try:
         references.activate(session, reference=ref)
     except FormError as exc:
         flash(request, str(exc), "error")
-        return RedirectResponse(f"/admin/references/{ref.id}", status_code=303)
+        return _back(f"/admin/references/{ref.id}")
     audit.record(session, user=admin, action="activate", object_type="reference", object_id=ref.id)
     session.commit()
     flash(request, f"Reference {ref.version} is now active.")
-    return RedirectResponse(f"/admin/references/{ref.id}", status_code=303)
+    return _back(f"/admin/references/{ref.id}")
 
 
 @router.post("/references/{reference_id}/rescore")
 def reference_rescore(
-    request: Request, session: SessionDep, admin: AdminUser, reference_id: int
+    request: Request, session: SessionDep, admin: AdminUser, ref: ReferenceSetDep
 ) -> Response:
-    ref = _reference(session, reference_id)
     if not ref.artifact_path:
         flash(request, "This reference has not been built yet.", "error")
-        return RedirectResponse(f"/admin/references/{ref.id}", status_code=303)
+        return _back(f"/admin/references/{ref.id}")
     audit.record(session, user=admin, action="rescore", object_type="reference", object_id=ref.id)
     session.commit()
     jobs.enqueue_rescore(reference_set_id=ref.id)
     flash(request, f"Re-scoring all analysed recordings against {ref.version} in the background.")
-    return RedirectResponse(f"/admin/references/{ref.id}", status_code=303)
+    return _back(f"/admin/references/{ref.id}")

@@ -8,9 +8,9 @@ from functools import partial
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, RedirectResponse, Response
+from starlette.datastructures import FormData
 
-from app.deps import AdminUser, CsrfDep, CurrentUser, SessionDep, SettingsDep
-from app.routes.recordings import get_recording
+from app.deps import AdminUser, CsrfDep, CurrentUser, FormDep, RecordingDep, SessionDep, SettingsDep
 from app.services import audit, calibration, jobs
 from app.services.calibration import CalibrationFormError
 from app.templating import flash, render
@@ -19,16 +19,13 @@ log = logging.getLogger(__name__)
 router = APIRouter(dependencies=[CsrfDep])
 
 
-async def _field(request: Request, name: str) -> str:
-    value = (await request.form()).get(name)
+def _field(form: FormData, name: str) -> str:
+    value = form.get(name)
     return value if isinstance(value, str) else ""
 
 
 @router.get("/recordings/{recording_id}/calibration/frame.jpg")
-def calibration_frame(
-    session: SessionDep, settings: SettingsDep, user: CurrentUser, recording_id: int
-) -> Response:
-    rec = get_recording(session, recording_id, user)
+def calibration_frame(settings: SettingsDep, rec: RecordingDep) -> Response:
     path = calibration.frame_path(rec, settings, extract=True)
     if path is None:
         raise HTTPException(404, "This recording has no calibration frame.")
@@ -41,12 +38,12 @@ async def calibrate_by_hand(
     session: SessionDep,
     settings: SettingsDep,
     user: CurrentUser,
-    recording_id: int,
+    rec: RecordingDep,
+    form: FormDep,
 ) -> Response:
     """Four clicked top-rim corners -> pitch/roll, angles recalibrated, score re-queued."""
-    rec = get_recording(session, recording_id, user)
     back = RedirectResponse(f"/recordings/{rec.id}#calibration", status_code=303)
-    text = await _field(request, "corners")
+    text = _field(form, "corners")
     try:
         corners = calibration.parse_corners(text)
         cal = await run_in_threadpool(
@@ -71,11 +68,10 @@ async def calibrate_by_hand(
 
 
 @router.post("/recordings/{recording_id}/camera-setup")
-async def save_camera_setup(
-    request: Request, session: SessionDep, user: CurrentUser, recording_id: int
+def save_camera_setup(
+    request: Request, session: SessionDep, user: CurrentUser, rec: RecordingDep, form: FormDep
 ) -> Response:
-    rec = get_recording(session, recording_id, user)
-    name = await _field(request, "name")
+    name = _field(form, "name")
     try:
         setup = calibration.save_camera_setup(session, recording=rec, name=name, user=user)
     except CalibrationFormError as exc:

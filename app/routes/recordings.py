@@ -13,28 +13,22 @@ from sqlalchemy.orm import Session
 from starlette.requests import ClientDisconnect
 
 from app.config import Settings
-from app.deps import CsrfDep, CurrentUser, SessionDep, SettingsDep
+from app.deps import CsrfDep, CurrentUser, RecordingDep, SessionDep, SettingsDep, VisitDep
 from app.models import HealthySubject, Recording, Status, User, Visit
-from app.services import audit, calibration, jobs, recordings, results
+from app.services import audit, jobs, recordings, results
 from app.services.recordings import UploadError
+from app.storage import media_path
 from app.templating import flash, render
+from worker.pipeline.artifacts import ANGLES_CSV, SUMMARY_JSON
 
 log = logging.getLogger(__name__)
 router = APIRouter(dependencies=[CsrfDep])
+ANGLES_PNG = "angles.png"  # shown inline on the page; the others download
 DOWNLOADS = {
-    "angles.csv": "text/csv",
-    "summary.json": "application/json",
-    "angles.png": "image/png",
+    ANGLES_CSV: "text/csv",
+    SUMMARY_JSON: "application/json",
+    ANGLES_PNG: "image/png",
 }
-
-
-def get_recording(session: SessionDep, recording_id: int, user: User) -> Recording:
-    rec = session.get(Recording, recording_id)
-    if rec is None:
-        raise HTTPException(404, "No such recording.")
-    if rec.healthy_subject_id is not None and not user.is_admin:
-        raise HTTPException(403, "Healthy reference recordings are for admins.")
-    return rec
 
 
 async def receive_upload(
@@ -91,38 +85,29 @@ def _commit_and_enqueue(session: Session, user: User, rec: Recording) -> None:
 
 @router.post("/visits/{visit_id}/recordings")
 async def upload_to_visit(
-    request: Request, session: SessionDep, settings: SettingsDep, user: CurrentUser, visit_id: int
+    request: Request, session: SessionDep, settings: SettingsDep, user: CurrentUser, visit: VisitDep
 ) -> Response:
-    visit = session.get(Visit, visit_id)
-    if visit is None:
-        raise HTTPException(404, "No such visit.")
     return await receive_upload(request, session, settings, user, visit=visit)
 
 
 @router.get("/recordings/{recording_id}")
 def recording_page(
     request: Request, session: SessionDep, settings: SettingsDep, user: CurrentUser,
-    recording_id: int,
+    rec: RecordingDep,
 ) -> Response:  # fmt: skip
-    rec = get_recording(session, recording_id, user)
     audit.record(session, user=user, action="view", object_type="recording", object_id=rec.id)
     session.commit()
-    ctx = results.recording_context(session, recording=rec)
-    ctx["cal"] = calibration.calibration_view(recording=rec, settings=settings)
+    ctx = results.recording_context(session, recording=rec, settings=settings)
     return render(request, "recording.html", ctx)
 
 
 @router.get("/api/recordings/{recording_id}/status")
-def recording_status(session: SessionDep, user: CurrentUser, recording_id: int) -> JSONResponse:
-    rec = get_recording(session, recording_id, user)
+def recording_status(rec: RecordingDep) -> JSONResponse:
     return JSONResponse(recordings.status_payload(rec))
 
 
 @router.post("/recordings/{recording_id}/retry")
-def recording_retry(
-    request: Request, session: SessionDep, user: CurrentUser, recording_id: int
-) -> Response:
-    rec = get_recording(session, recording_id, user)
+def recording_retry(session: SessionDep, user: CurrentUser, rec: RecordingDep) -> Response:
     if rec.status == Status.done.value:
         raise HTTPException(409, "This recording is already processed.")
     recordings.reset_for_retry(session, recording=rec)
@@ -135,42 +120,33 @@ def recording_retry(
 
 @router.post("/recordings/{recording_id}/delete")
 def recording_delete(
-    request: Request,
-    session: SessionDep,
-    settings: SettingsDep,
-    user: CurrentUser,
-    recording_id: int,
-) -> Response:
-    rec = get_recording(session, recording_id, user)
+    request: Request, session: SessionDep, settings: SettingsDep, user: CurrentUser,
+    rec: RecordingDep,
+) -> Response:  # fmt: skip
+    rid = rec.id  # read before the row is deleted
     back = f"/visits/{rec.visit_id}" if rec.visit_id else f"/admin/healthy/{rec.healthy_subject_id}"
     recordings.delete_recording(session, recording=rec, settings=settings)
-    audit.record(session, user=user, action="delete", object_type="recording",
-                 object_id=recording_id)  # fmt: skip
+    audit.record(session, user=user, action="delete", object_type="recording", object_id=rid)
     session.commit()
-    flash(request, f"Recording #{recording_id} deleted.")
+    flash(request, f"Recording #{rid} deleted.")
     return RedirectResponse(back, status_code=303)
 
 
 def _artifact(rec: Recording, settings: Settings, rel: str) -> Path:
+    """A file inside the recording's analysis folder (never outside it), or 404."""
     if not rec.artifact_dir:
         raise HTTPException(404, "Not analysed yet.")
-    base = jobs_media(settings, rec.artifact_dir)
+    base = media_path(rec.artifact_dir, settings)
     path = (base / rel).resolve()
     if not path.is_relative_to(base.resolve()) or not path.is_file():
         raise HTTPException(404, "No such file.")
     return path
 
 
-def jobs_media(settings: Settings, rel: str) -> Path:
-    p = Path(rel)
-    return p if p.is_absolute() else settings.media_root / p
-
-
 @router.get("/recordings/{recording_id}/files/{name}")
 def recording_file(
-    session: SessionDep, settings: SettingsDep, user: CurrentUser, recording_id: int, name: str
+    session: SessionDep, settings: SettingsDep, user: CurrentUser, rec: RecordingDep, name: str
 ) -> Response:
-    rec = get_recording(session, recording_id, user)
     if name not in DOWNLOADS:
         raise HTTPException(404, "No such file.")
     path = _artifact(rec, settings, name)
@@ -183,17 +159,14 @@ def recording_file(
         detail=name,
     )
     session.commit()
-    dl = name != "angles.png"
+    dl = name != ANGLES_PNG
     return FileResponse(
         path, media_type=DOWNLOADS[name], filename=f"recording-{rec.id}-{name}" if dl else None
     )
 
 
 @router.get("/recordings/{recording_id}/overlays/{name}")
-def recording_overlay(
-    session: SessionDep, settings: SettingsDep, user: CurrentUser, recording_id: int, name: str
-) -> Response:
-    rec = get_recording(session, recording_id, user)
+def recording_overlay(settings: SettingsDep, rec: RecordingDep, name: str) -> Response:
     if "/" in name or not name.endswith((".png", ".jpg")):
         raise HTTPException(404, "No such file.")
     return FileResponse(_artifact(rec, settings, f"overlays/{name}"))

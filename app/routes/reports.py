@@ -5,8 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
-from app.deps import CurrentUser, SessionDep
-from app.routes.patients import get_patient
+from app.deps import CurrentUser, PatientDep, SessionDep
 from app.services import audit, results
 from app.templating import render
 
@@ -15,10 +14,9 @@ router = APIRouter()
 
 @router.get("/patients/{patient_id}/report")
 def patient_report(
-    request: Request, session: SessionDep, user: CurrentUser, patient_id: int
+    request: Request, session: SessionDep, user: CurrentUser, patient: PatientDep
 ) -> Response:
-    p = get_patient(session, patient_id)
-    audit.record(session, user=user, action="view", object_type="report", object_id=p.id)
+    audit.record(session, user=user, action="view", object_type="report", object_id=patient.id)
     session.commit()
-    ctx = results.patient_report(session, patient=p)
-    return render(request, "report.html", {"patient": p, **ctx})
+    ctx = results.patient_report(session, patient=patient)
+    return render(request, "report.html", {"patient": patient, **ctx})

@@ -8,15 +8,10 @@ from dataclasses import dataclass
 from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session
 
-from app.models import Patient, Recording, Visit
+from app.models import Patient, Visit
+from app.schemas import FormError, PatientForm, VisitForm
 
-
-class FormError(ValueError):
-    pass
-
-
-SEXES = ("female", "male", "other")
-HAND_CHOICES = ("left", "right")
+__all__ = ["FormError", "PatientRow", "save_patient", "save_visit", "search_patients"]
 
 
 @dataclass(frozen=True)
@@ -26,52 +21,20 @@ class PatientRow:
     last_visit: dt.date | None
 
 
-def _opt_int(value: str | None, label: str, lo: int, hi: int) -> int | None:
-    if value is None or str(value).strip() == "":
-        return None
-    try:
-        n = int(str(value).strip())
-    except ValueError:
-        raise FormError(f"{label} must be a whole number.") from None
-    if not lo <= n <= hi:
-        raise FormError(f"{label} must be between {lo} and {hi}.")
-    return n
+def save_patient(session: Session, *, patient: Patient | None, data: PatientForm) -> Patient:
+    """Create (``patient`` None) or update a patient from a parsed form; flushed, not committed.
 
-
-def _opt_choice(value: str | None, label: str, choices: tuple[str, ...]) -> str | None:
-    if not value:
-        return None
-    if value not in choices:
-        raise FormError(f"{label} must be one of: {', '.join(choices)}.")
-    return value
-
-
-def apply_patient_form(
-    session: Session, *, patient: Patient | None, form: dict[str, str]
-) -> Patient:
-    """Validate a patient form and create or update the row (flushed, not committed)."""
-    code = (form.get("code") or "").strip()
-    if not code or len(code) > 64:
-        raise FormError("The pseudonymous code is required (at most 64 characters).")
-    clash = session.scalar(select(Patient.id).where(Patient.code == code))
+    Raises:
+        FormError: another patient already has this code.
+    """
+    clash = session.scalar(select(Patient.id).where(Patient.code == data.code))
     if clash is not None and (patient is None or clash != patient.id):
         raise FormError("Another patient already has this code.")
-    this_year = dt.date.today().year
-    values = {
-        "code": code,
-        "birth_year": _opt_int(form.get("birth_year"), "Birth year", 1900, this_year),
-        "sex": _opt_choice(form.get("sex"), "Sex", SEXES),
-        "dominant_hand": _opt_choice(form.get("dominant_hand"), "Dominant hand", HAND_CHOICES),
-        "affected_side": _opt_choice(form.get("affected_side"), "Affected side", HAND_CHOICES),
-        "diagnosis": (form.get("diagnosis") or "").strip()[:200] or None,
-        "notes": (form.get("notes") or "").strip() or None,
-    }
     if patient is None:
-        patient = Patient(**values)
+        patient = Patient()
         session.add(patient)
-    else:
-        for k, v in values.items():
-            setattr(patient, k, v)
+    for name, value in data.model_dump().items():
+        setattr(patient, name, value)
     session.flush()
     return patient
 
@@ -106,24 +69,13 @@ def search_patients(
     return rows, total
 
 
-def apply_visit_form(
-    session: Session, *, patient: Patient, visit: Visit | None, form: dict[str, str]
+def save_visit(
+    session: Session, *, patient: Patient, visit: Visit | None, data: VisitForm
 ) -> Visit:
-    raw = (form.get("date") or "").strip()
-    try:
-        date = dt.date.fromisoformat(raw)
-    except ValueError:
-        raise FormError("Enter the visit date as YYYY-MM-DD.") from None
-    fma = _opt_int(form.get("fma_ue"), "FMA-UE", 0, 66)
-    notes = (form.get("notes") or "").strip() or None
+    """Create (``visit`` None) or update a visit of ``patient``; flushed, not committed."""
     if visit is None:
-        visit = Visit(patient_id=patient.id, date=date, fma_ue=fma, notes=notes)
+        visit = Visit(patient_id=patient.id)
         session.add(visit)
-    else:
-        visit.date, visit.fma_ue, visit.notes = date, fma, notes
+    visit.date, visit.fma_ue, visit.notes = data.date, data.fma_ue, data.notes
     session.flush()
     return visit
-
-
-def visit_recordings(session: Session, *, visit: Visit) -> list[Recording]:
-    return list(session.scalars(select(Recording).where(Recording.visit_id == visit.id)))

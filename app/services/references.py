@@ -17,22 +17,18 @@ from app.models import (
     User,
     utcnow,
 )
-from app.services.patients import FormError, _opt_choice, _opt_int
+from app.schemas import FormError, HealthySubjectForm
 
 
-def apply_subject_form(session: Session, *, form: dict[str, str]) -> HealthySubject:
-    code = (form.get("code") or "").strip()
-    if not code or len(code) > 64:
-        raise FormError("The subject code is required (at most 64 characters).")
-    if session.scalar(select(HealthySubject.id).where(HealthySubject.code == code)):
+def create_subject(session: Session, *, data: HealthySubjectForm) -> HealthySubject:
+    """A healthy subject from a parsed form; flushed, not committed.
+
+    Raises:
+        FormError: a subject with this code already exists.
+    """
+    if session.scalar(select(HealthySubject.id).where(HealthySubject.code == data.code)):
         raise FormError("A healthy subject with this code already exists.")
-    subject = HealthySubject(
-        code=code,
-        age=_opt_int(form.get("age"), "Age", 1, 120),
-        sex=_opt_choice(form.get("sex"), "Sex", ("female", "male", "other")),
-        dominant_hand=_opt_choice(form.get("dominant_hand"), "Dominant hand", ("left", "right")),
-        notes=(form.get("notes") or "").strip() or None,
-    )
+    subject = HealthySubject(**data.model_dump())
     session.add(subject)
     session.flush()
     return subject
