@@ -53,8 +53,8 @@ def seed(n_patients: int, per_patient: int, var: Path) -> dict[str, int]:
     from app.db import session_scope
     from app.models import AngleSeries, Patient, Recording, Score, Visit
     from app.services.demo import add_synthetic_healthy, build_and_activate
+    from app.services.reference_cache import load_reference
     from app.services.users import create_user
-    from worker import jobs
     from worker.pipeline import synth
 
     s = get_settings()
@@ -68,6 +68,7 @@ def seed(n_patients: int, per_patient: int, var: Path) -> dict[str, int]:
             session, out_dir=out / "healthy", subjects=6, seed=1, duration_s=40.0
         )
         ref = build_and_activate(session, recording_ids=ids)
+        session.commit()
         # a few real synthetic analyses, each scored once; the seeded rows cycle over them
         templates = []
         for k, cond in enumerate(list(synth.CONDITIONS)[:4]):
@@ -82,7 +83,7 @@ def seed(n_patients: int, per_patient: int, var: Path) -> dict[str, int]:
     # score each template once through a throwaway recording to get its UMAP file
     from worker.pipeline import artifacts, scoring
 
-    reference = jobs.load_reference(str(get_settings().media_root / (ref.artifact_path or "")))
+    reference = load_reference(ref.artifact_path or "")
     tmpl: list[dict[str, object]] = []
     for folder in tmpl_rows:
         res = scoring.score_recording(artifacts.read_angles(folder), reference)

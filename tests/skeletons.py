@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from worker.pipeline.kinematics import ANGLE_NAMES, camera_to_world
+from worker.pipeline.camera import camera_to_world
+from worker.pipeline.kinematics import ANGLE_NAMES
 from worker.pipeline.pose.base import BODY_INDEX, PoseSequence
 
 FINGERS = ("index", "middle", "ring", "little")

@@ -8,7 +8,8 @@ import numpy as np
 
 from tests.skeletons import camera_sequence, random_angles
 from worker.pipeline import artifacts
-from worker.pipeline.analysis import Analysis, Calibration, collect_warnings
+from worker.pipeline.analysis import Analysis, collect_warnings
+from worker.pipeline.camera import Calibration
 from worker.pipeline.kinematics import ANGLE_NAMES, compute_angles
 from worker.pipeline.video import MediaInfo
 

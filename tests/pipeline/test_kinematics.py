@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from tests.skeletons import camera_sequence, random_angles
+from worker.pipeline.camera import camera_to_world
 from worker.pipeline.kinematics import (
     ANGLE_NAMES,
     N_ANGLES,
     align_to_gravity,
     angle_between,
-    camera_to_world,
     compute_angles,
     finger_angles,
 )

@@ -79,6 +79,7 @@ def test_reference_lifecycle(
         duration_s=12.0,
     )
     ids = add_synthetic_healthy(db, out_dir=tmp_path / "h", subjects=3, seed=21, duration_s=12.0)
+    db.commit()
     page = client.get("/admin/references").text
     assert all(f'value="{i}"' in page for i in ids)
     r = client.post(
@@ -115,6 +116,7 @@ def test_reference_needs_two_subjects(
 
     token = auth.login("admin")
     ids = add_synthetic_healthy(db, out_dir=tmp_path, subjects=1, seed=2, duration_s=8.0)
+    db.commit()
     r = client.post(
         "/admin/references",
         data={"recording_id": [str(ids[0])], "csrf_token": token},
@@ -136,6 +138,7 @@ def test_demo_clinic(web_env: dict[str, str], db: Any, auth: Any, client: Any) -
     from app.services.demo import load_demo
 
     result = load_demo(db, healthy_subjects=3, duration_s=10.0)
+    db.commit()
     assert result.patients == ["SYN-P01", "SYN-P02"] and result.recordings == 12
     patients = list(db.scalars(select(Patient)))
     assert len(patients) == 2 and all(p.synthetic for p in patients)

@@ -17,11 +17,15 @@ from typing import Any
 import numpy as np
 import pytest
 
+from app import storage
+from app.config import get_settings
 from app.models import AuditEvent, CameraSetup, Recording, Score
+from app.services import analyses
+from tests.conftest import csrf
 from worker import jobs
+from worker.pipeline import analyze_file, artifacts
 
 from . import test_browser
-from .conftest import csrf
 
 # the browser test's fixtures (headless Chromium on a live server), shared with test_browser
 live_server = test_browser.live_server
@@ -54,20 +58,21 @@ def analysed(db: Any, factory: Any) -> Analysed:
     from worker.pipeline import synth
     from worker.pipeline.calibration.scenes import SceneParams, render_scene
 
-    root = jobs.get_settings().media_root / "analyses" / "syn"
+    root = get_settings().media_root / "analyses" / "syn"
     manifest = synth.write_synthetic_set(
         root, 1, "trunk_compensation", 0.6, 11, duration_s=8.0, plot=False
     )
     with manifest.open(newline="") as fh:
         src = manifest.parent / next(csv.DictReader(fh))["folder"]
     rec = factory("recording", side="MI", status="done", progress=1.0)
-    folder = jobs.get_settings().media_root / "analyses" / str(rec.id)
+    folder = get_settings().media_root / "analyses" / str(rec.id)
     shutil.copytree(src, folder)
     scene = render_scene(SCENE_SEED, SceneParams(occluders=False))
-    jobs.write_calibration_frame(scene.frames[0], folder)
-    rec.artifact_dir = str(folder.relative_to(jobs.get_settings().media_root))
+    artifacts.write_calibration_frame(scene.frames[0], folder)
+    rec.artifact_dir = str(folder.relative_to(get_settings().media_root))
     db.commit()
-    jobs.store_analysis(rec.id, folder)
+    analyses.store(db, recording=rec, folder=folder)
+    db.commit()
     db.expire_all()
     rec = db.get(Recording, rec.id)
     # pretend the automatic method was unsure, so the page asks for manual calibration
@@ -305,14 +310,14 @@ def test_saved_setup_used_by_later_upload(
         methods.append(args[2] if len(args) > 2 else kwargs.get("method", "auto"))
         return real(*args, **kwargs)
 
-    real_calibrate = jobs.calibrate
+    real_calibrate = analyze_file.calibrate
 
     def spy_calibrate(*args: Any) -> Any:
         cals.append(real_calibrate(*args))
         return cals[-1]
 
     monkeypatch.setattr(pipeline_calibration, "calibrate_video", spy)
-    monkeypatch.setattr(jobs, "calibrate", spy_calibrate)
+    monkeypatch.setattr(analyze_file, "calibrate", spy_calibrate)
     assert jobs.run_analysis(rid) == "failed"  # nobody in view: fails after calibrating
     assert methods == ["setup"]
     cal = cals[0]
@@ -340,7 +345,7 @@ def test_setup_from_another_frame_shape_falls_back_to_auto(
 
     monkeypatch.setattr(pipeline_calibration, "calibrate_video", spy)
     info = video.probe(blank_clip, video.VideoParams())
-    cal = jobs.calibrate(blank_clip, info, jobs.camera_setup_of(row))
+    cal = analyze_file.calibrate(blank_clip, info, analyses.saved_setup(row))
     assert methods == ["setup", "auto"] and cal.method != "setup"
 
 
@@ -365,23 +370,13 @@ def test_setup_needs_a_name_and_a_calibration(
 @pytest.mark.slow
 @pytest.mark.media
 def test_real_clip_with_setup_stores_frame_and_setup_calibration(
-    auth: Any, client: Any, db: Any, factory: Any, person_clip: Path,
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:  # fmt: skip
-    from app.services import jobs as web_jobs
-
-    monkeypatch.setattr(web_jobs, "enqueue_analysis", lambda *a, **k: "t")
+    client: Any, db: Any, upload: Any, person_clip: Path
+) -> None:
     row = CameraSetup(name="Tripod", pitch_deg=25.0, roll_deg=1.5, method="corners", confidence=1.0,
                       image_width=1280, image_height=720, focal_px=1000.0)  # fmt: skip
     db.add(row)
     db.commit()
-    token = auth.login()
-    visit = factory("visit")
-    r = client.post(
-        f"/visits/{visit.id}/recordings?hand=right&side=MI&filename=c.mp4&camera_setup={row.id}",
-        content=person_clip.read_bytes(),
-        headers={"X-CSRF-Token": token},
-    )
+    r = upload(person_clip, camera_setup=row.id)
     assert r.status_code == 201, r.text
     rid = int(r.json()["id"])
     assert jobs.run_analysis(rid) == "done"
@@ -389,14 +384,14 @@ def test_real_clip_with_setup_stores_frame_and_setup_calibration(
     rec = db.get(Recording, rid)
     assert rec.calibration.method == "setup" and rec.calibration.pitch_deg == 25.0
     assert rec.calibration.details["setup"] == "Tripod"
-    assert (jobs.media_path(rec.artifact_dir) / "calibration_frame.jpg").is_file()
+    assert (storage.media_path(rec.artifact_dir) / "calibration_frame.jpg").is_file()
     html = client.get(f"/recordings/{rid}").text
     assert 'id="calib-horizon"' in html and "camera setup “Tripod”" in html
     assert client.get(f"/recordings/{rid}/calibration/frame.jpg").status_code == 200
     # the frame is the video's own size, so clicked corners share its pixels
     import cv2
 
-    img = cv2.imread(str(jobs.media_path(rec.artifact_dir) / "calibration_frame.jpg"))
+    img = cv2.imread(str(storage.media_path(rec.artifact_dir) / "calibration_frame.jpg"))
     assert img.shape[:2] == (rec.media["height"], rec.media["width"])
 
 
@@ -458,7 +453,7 @@ def test_older_recording_gets_its_frame_from_the_video(
     monkeypatch.setattr(web_jobs, "enqueue_scoring", lambda **k: None)
     frame = analysed.folder / "calibration_frame.jpg"
     frame.unlink()
-    videos = jobs.get_settings().media_root / "videos"
+    videos = get_settings().media_root / "videos"
     videos.mkdir(parents=True, exist_ok=True)
     _clip_16x9(videos / "old.mp4")
     analysed.rec.video_path = "videos/old.mp4"

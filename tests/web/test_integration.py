@@ -22,12 +22,8 @@ from .conftest import ROOT, purge_queues, wait_status
 pytestmark = pytest.mark.slow
 
 
-def _upload(client: Any, token: str, visit_id: int, clip: Path) -> int:
-    r = client.post(
-        f"/visits/{visit_id}/recordings?hand=right&side=MI&block_count=40&filename={clip.name}",
-        content=clip.read_bytes(),
-        headers={"X-CSRF-Token": token},
-    )
+def _upload(upload: Any, clip: Path) -> int:
+    r = upload(clip, send=True, block_count=40)
     assert r.status_code == 201, r.text
     return int(r.json()["id"])
 
@@ -35,16 +31,14 @@ def _upload(client: Any, token: str, visit_id: int, clip: Path) -> int:
 def test_queue_carries_failure_reason_to_page(
     web_env: dict[str, str],
     client: Any,
-    auth: Any,
+    upload: Any,
     db: Any,
-    factory: Any,
     blank_clip: Path,
     start_worker: Any,
 ) -> None:
     purge_queues(web_env)
     start_worker("w1")
-    token = auth.login()
-    rid = _upload(client, token, factory("visit").id, blank_clip)
+    rid = _upload(upload, blank_clip)
     wait_status(db, rid, ("failed",), 90)
     assert "No person was found" in client.get(f"/recordings/{rid}").text
     health = client.get("/healthz").json()
@@ -55,17 +49,15 @@ def test_queue_carries_failure_reason_to_page(
 def test_upload_processed_and_scored(
     web_env: dict[str, str],
     client: Any,
-    auth: Any,
+    upload: Any,
     db: Any,
-    factory: Any,
     person_clip: Path,
     start_worker: Any,
     active_reference: Any,
 ) -> None:
     purge_queues(web_env)
     start_worker("w1")
-    token = auth.login()
-    rid = _upload(client, token, factory("visit").id, person_clip)
+    rid = _upload(upload, person_clip)
     statuses = set()
     deadline = time.monotonic() + 180
     while time.monotonic() < deadline:
@@ -84,16 +76,14 @@ def test_upload_processed_and_scored(
 def test_killed_worker_job_completes_on_retry(
     web_env: dict[str, str],
     client: Any,
-    auth: Any,
+    upload: Any,
     db: Any,
-    factory: Any,
     person_clip: Path,
     start_worker: Any,
 ) -> None:
     purge_queues(web_env)
     first = start_worker("doomed")
-    token = auth.login()
-    rid = _upload(client, token, factory("visit").id, person_clip)
+    rid = _upload(upload, person_clip)
     wait_status(db, rid, ("pose",), 90)
     first.kill()  # SIGKILL mid-job: the message was never acknowledged
     db.expire_all()
