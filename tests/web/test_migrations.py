@@ -55,13 +55,13 @@ def test_upgrade_from_empty_matches_models(empty_schema: str) -> None:
         version = conn.exec_driver_sql("SELECT version_num FROM alembic_version").scalar()
     engine.dispose()
     assert diff == []
-    assert version == "0003"
+    assert version == migrate.head()
     assert {t.name for t in Base.metadata.sorted_tables} <= _tables(empty_schema)
 
 
-def test_downgrade_one_step_and_back(empty_schema: str) -> None:
+def test_downgrade_step_by_step_and_back(empty_schema: str) -> None:
     migrate.upgrade(empty_schema)
-    migrate.downgrade(empty_schema, "-1")
+    migrate.downgrade(empty_schema, "0002")  # every later revision undone, one step at a time
     tables = _tables(empty_schema)
     assert "camera_setups" not in tables and "scores" in tables
     assert "camera_setup_id" not in _columns(empty_schema, "recordings")
@@ -80,7 +80,7 @@ def test_sqlite_upgrade(tmp_path) -> None:  # type: ignore[no-untyped-def]
     url = f"sqlite:///{tmp_path / 'x.sqlite3'}"
     migrate.upgrade(url)
     assert {t.name for t in Base.metadata.sorted_tables} <= _tables(url)
-    migrate.downgrade(url, "-1")
+    migrate.downgrade(url, "0002")
     assert "camera_setups" not in _tables(url)
     assert "camera_setup_id" not in _columns(url, "recordings")
     migrate.upgrade(url)
