@@ -27,15 +27,47 @@ frame, the box outline and the horizon line in image pixels (``overlay``), for t
 the recording page.
 """
 
-from worker.pipeline.calibration.automatic import AUTOMATIC_METHODS, calibrate_automatically
-from worker.pipeline.calibration.frames import (
-    IMAGE_SUFFIXES,
-    SamplingParams,
-    read_frame,
-    read_image,
-    sample_indices,
-)
-from worker.pipeline.calibration.methods import CalibrationParams, calibrate_frames, calibrate_video
+from importlib import import_module
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from worker.pipeline.calibration.automatic import AUTOMATIC_METHODS, calibrate_automatically
+    from worker.pipeline.calibration.frames import (
+        IMAGE_SUFFIXES,
+        SamplingParams,
+        read_frame,
+        read_image,
+        sample_indices,
+    )
+    from worker.pipeline.calibration.methods import (
+        CalibrationParams,
+        calibrate_frames,
+        calibrate_video,
+    )
+
+# The public names load their module on first use (PEP 562), so importing one light module of
+# the package (``setups``, ``camera`` users) does not pull in PyAV and OpenCV; the web process
+# stays small.
+_MODULE_OF = {
+    "AUTOMATIC_METHODS": "automatic",
+    "calibrate_automatically": "automatic",
+    "IMAGE_SUFFIXES": "frames",
+    "SamplingParams": "frames",
+    "read_frame": "frames",
+    "read_image": "frames",
+    "sample_indices": "frames",
+    "CalibrationParams": "methods",
+    "calibrate_frames": "methods",
+    "calibrate_video": "methods",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(import_module(f"{__name__}.{module}"), name)
+
 
 __all__ = [
     "AUTOMATIC_METHODS",

@@ -12,7 +12,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from worker.pipeline.calibration.normals import up_vector
@@ -73,6 +72,8 @@ def draw_calibration(rgb: np.ndarray, cal: Calibration) -> np.ndarray:
     Coordinates in ``cal.details`` refer to ``details["image_size"]``; they are scaled when the
     frame has another size (e.g. a preview).
     """
+    import cv2  # drawing only; the horizon maths above must stay light for the web process
+
     out = np.ascontiguousarray(np.asarray(rgb, np.uint8).copy())
     h, w = out.shape[:2]
     size = cal.details.get("image_size") or [w, h]
@@ -104,6 +105,8 @@ def draw_calibration(rgb: np.ndarray, cal: Calibration) -> np.ndarray:
 def write_overlay(rgb: np.ndarray, cal: Calibration, path: str | Path) -> Path:
     """Draw the overlay on ``rgb`` (H, W, 3) uint8 and save it as an image file (format from
     the suffix); returns the path."""
+    import cv2
+
     path = Path(path)
     cv2.imwrite(str(path), cv2.cvtColor(draw_calibration(rgb, cal), cv2.COLOR_RGB2BGR))
     return path
