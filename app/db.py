@@ -13,10 +13,17 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.config import get_settings
 
 
-def make_engine(url: str, *, echo: bool = False) -> Engine:
-    kwargs: dict[str, Any] = {"echo": echo, "pool_pre_ping": True}
+def make_engine(url: str, *, echo: bool = False, pool: dict[str, Any] | None = None) -> Engine:
+    """``pool``: QueuePool options (pool_size, max_overflow, pool_timeout) for a server database.
+
+    Statement parameters (patients' fields, e-mails) never reach a log or an error message
+    (``hide_parameters``): a failing statement is logged with its SQL only.
+    """
+    kwargs: dict[str, Any] = {"echo": echo, "pool_pre_ping": True, "hide_parameters": True}
     if url.startswith("sqlite"):
         kwargs["connect_args"] = {"check_same_thread": False, "timeout": 30}
+    elif pool:
+        kwargs.update(pool)
     engine = create_engine(url, **kwargs)
     if url.startswith("sqlite"):
 
@@ -37,7 +44,12 @@ def get_engine() -> Engine:
     s = get_settings()
     if s.db_url.startswith("sqlite"):
         s.var_dir.mkdir(parents=True, exist_ok=True)
-    return make_engine(s.db_url, echo=s.sql_echo)
+    pool = {
+        "pool_size": s.db_pool_size,
+        "max_overflow": s.db_max_overflow,
+        "pool_timeout": s.db_pool_timeout_s,
+    }
+    return make_engine(s.db_url, echo=s.sql_echo, pool=pool)
 
 
 @lru_cache

@@ -11,11 +11,13 @@ import datetime as dt
 from collections.abc import Callable, Mapping
 from typing import Annotated, Any, ClassVar, Self
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
 SEXES = ("female", "male", "other")
 HANDS = ("left", "right")
+ROLES = ("therapist", "admin")
+MAX_ID = 2**31 - 1  # the INTEGER columns' range
 
 
 class FormError(ValueError):
@@ -156,8 +158,35 @@ class UserActiveForm(Form):
     active: Annotated[bool, BeforeValidator(lambda v: v == "1")]
 
 
+def _role(value: Any) -> str:
+    if value not in ROLES:
+        raise _refuse(f"Role must be one of: {', '.join(ROLES)}.")
+    return str(value)
+
+
+class UserRoleForm(Form):
+    role: Annotated[str, BeforeValidator(_role)]
+
+
+class PasswordChangeForm(Form):
+    """The user's own change; the policy is ``users``' (``app/passwords.py``)."""
+
+    current_password: str = ""
+    new_password: str = ""
+    confirm_password: str = ""
+
+    @model_validator(mode="after")
+    def _confirmed(self) -> Self:
+        if not self.new_password:
+            raise _refuse("Enter a new password.")
+        if self.new_password != self.confirm_password:
+            raise _refuse("The two new passwords differ.")
+        return self
+
+
 def _ids(values: Any) -> list[int]:
-    return [int(v) for v in values if isinstance(v, str) and v.isdigit()]
+    digits = [v for v in values if isinstance(v, str) and v.isascii() and v.isdigit()]
+    return [int(v) for v in digits if len(v) <= 10 and 0 < int(v) <= MAX_ID]
 
 
 class ReferenceBuildForm(Form):

@@ -1,7 +1,21 @@
 // BBT Vision pages: streamed upload with a progress bar, live processing status, Plotly figures.
+// The Content-Security-Policy allows no inline script or style, so behaviour that templates
+// would write inline is declared with data attributes and applied here:
+//   <form data-confirm="Delete …?">  asks before submitting;
+//   <div data-width="42">            gets width: 42% (progress bars).
 (function () {
   "use strict";
   const csrf = document.querySelector('meta[name="csrf-token"]').content;
+
+  document.querySelectorAll("form[data-confirm]").forEach(function (f) {
+    f.addEventListener("submit", function (ev) {
+      if (!window.confirm(f.dataset.confirm)) ev.preventDefault();
+    });
+  });
+  document.querySelectorAll("[data-width]").forEach(function (el) {
+    const pct = parseFloat(el.dataset.width);
+    if (isFinite(pct)) el.style.width = Math.max(0, Math.min(100, pct)) + "%";
+  });
 
   // Upload: the raw file is the request body (the server streams it to disk); fields in the URL.
   const form = document.getElementById("upload-form");

@@ -25,7 +25,8 @@ def run(args: argparse.Namespace) -> int:
     password = args.password or new_password()
     with session_scope() as session:
         try:
-            create_user(session, email=args.email, password=password, role=args.role)
+            create_user(session, email=args.email, password=password, role=args.role,
+                        one_time=not args.password)  # fmt: skip
         except UserError as exc:
             raise ValueError(str(exc)) from None
         session.commit()

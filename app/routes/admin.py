@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Request
 from fastapi.responses import RedirectResponse, Response
 
 from app.deps import (
+    MAX_ID,
     AdminUser,
     CsrfDep,
     FormDep,
@@ -22,6 +25,7 @@ from app.schemas import (
     ReferenceBuildForm,
     UserActiveForm,
     UserForm,
+    UserRoleForm,
 )
 from app.services import audit, calibration, jobs, references, results, users
 from app.services.users import UserError
@@ -40,44 +44,112 @@ def user_list(request: Request, session: SessionDep, admin: AdminUser) -> Respon
     return render(request, "admin_users.html", {"users": users.list_users(session), "new": None})
 
 
+def _users_page(
+    request: Request, session: SessionDep, new: dict[str, str | None] | None
+) -> Response:
+    return render(request, "admin_users.html", {"users": users.list_users(session), "new": new})
+
+
 @router.post("/users")
 def user_create(request: Request, session: SessionDep, admin: AdminUser, form: FormDep) -> Response:
+    """The password (chosen, or generated and shown once) is one-time: the new user changes it
+    at first login."""
     data = UserForm.parse(form)
-    password = data.password or users.new_password()
     try:
-        u = users.create_user(session, email=data.email, password=password, role=data.role)
+        password = data.password or users.one_time_password(data.email)
+        u = users.create_user(
+            session, email=data.email, password=password, role=data.role, one_time=True
+        )
     except UserError as exc:
         session.rollback()
         flash(request, str(exc), "error")
         return _back("/admin/users")
-    audit.record(session, user=admin, action="create", object_type="user", object_id=u.id)
+    audit.record(session, user=admin, action="create", object_type="user", object_id=u.id,
+                 changes={"after": audit.snapshot(u)})  # fmt: skip
     session.commit()
     # a generated password is shown once, on this response; a chosen one never
     new = {"email": u.email, "password": None if data.password else password}
-    return render(request, "admin_users.html", {"users": users.list_users(session), "new": new})
+    return _users_page(request, session, new)
 
 
 @router.post("/users/{user_id}/active")
 def user_set_active(
     request: Request, session: SessionDep, admin: AdminUser, target: ManagedUser, form: FormDep
 ) -> Response:
+    """Disabling ends the user's logins; the last active admin cannot be disabled."""
     active = UserActiveForm.parse(form).active
+    before = audit.snapshot(target)
     try:
         users.set_active(session, user=target, active=active, by=admin)
     except UserError as exc:
+        session.rollback()
         flash(request, str(exc), "error")
         return _back("/admin/users")
     action = "enable" if active else "disable"
-    audit.record(session, user=admin, action=action, object_type="user", object_id=target.id)
+    audit.record(session, user=admin, action=action, object_type="user", object_id=target.id,
+                 changes=audit.diff(before, audit.snapshot(target)))  # fmt: skip
     session.commit()
     return _back("/admin/users")
 
 
+@router.post("/users/{user_id}/role")
+def user_set_role(
+    request: Request, session: SessionDep, admin: AdminUser, target: ManagedUser, form: FormDep
+) -> Response:
+    """The last active admin cannot be demoted (oneself included)."""
+    before = audit.snapshot(target)
+    try:
+        users.set_role(session, user=target, role=UserRoleForm.parse(form).role)
+    except (FormError, UserError) as exc:
+        session.rollback()
+        flash(request, str(exc), "error")
+        return _back("/admin/users")
+    audit.record(session, user=admin, action="role", object_type="user", object_id=target.id,
+                 changes=audit.diff(before, audit.snapshot(target)))  # fmt: skip
+    session.commit()
+    flash(request, f"{target.email} is now {target.role}.")
+    return _back("/admin/users")
+
+
+@router.post("/users/{user_id}/password")
+def user_reset_password(
+    request: Request, session: SessionDep, admin: AdminUser, target: ManagedUser
+) -> Response:
+    """A one-time password, shown once on this page; the user's logins end."""
+    password = users.reset_password(session, user=target)
+    audit.record(session, user=admin, action="password_reset", object_type="user",
+                 object_id=target.id)  # fmt: skip
+    session.commit()
+    return _users_page(request, session, {"email": target.email, "password": password})
+
+
 @router.get("/audit")
-def audit_log(request: Request, session: SessionDep, admin: AdminUser, page: int = 1) -> Response:
-    page = max(page, 1)
-    events = audit.recent(session, limit=AUDIT_PAGE, offset=(page - 1) * AUDIT_PAGE)
-    return render(request, "admin_audit.html", {"events": events, "page": page})
+def audit_log(
+    request: Request,
+    session: SessionDep,
+    admin: AdminUser,
+    page: Annotated[int, Query(ge=1, le=1_000_000)] = 1,
+    action: Annotated[str, Query(max_length=32)] = "",
+    user: Annotated[str, Query(max_length=254)] = "",
+    object_type: Annotated[str, Query(max_length=32)] = "",
+    object_id: Annotated[str, Query(max_length=12)] = "",  # blank in the search form: any
+    address: Annotated[str, Query(max_length=64)] = "",
+) -> Response:
+    oid = object_id.strip()
+    ident = int(oid) if oid.isascii() and oid.isdigit() and 0 < int(oid) <= MAX_ID else None
+    search = audit.Search(action=action.strip(), user=user.strip(),
+                          object_type=object_type.strip(), object_id=ident,
+                          address=address.strip())  # fmt: skip
+    events = audit.recent(session, limit=AUDIT_PAGE, offset=(page - 1) * AUDIT_PAGE, search=search)
+    ctx = {
+        "events": events,
+        "page": page,
+        "search": search,
+        "actions": audit.known_actions(session),
+        "object_types": audit.known_object_types(session),
+        "page_size": AUDIT_PAGE,
+    }
+    return render(request, "admin_audit.html", ctx)
 
 
 @router.get("/healthy")

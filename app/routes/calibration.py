@@ -10,7 +10,16 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, RedirectResponse, Response
 from starlette.datastructures import FormData
 
-from app.deps import AdminUser, CsrfDep, CurrentUser, FormDep, RecordingDep, SessionDep, SettingsDep
+from app.deps import (
+    AdminUser,
+    CameraSetupDep,
+    CsrfDep,
+    CurrentUser,
+    FormDep,
+    RecordingDep,
+    SessionDep,
+    SettingsDep,
+)
 from app.services import audit, calibration, jobs
 from app.services.calibration import CalibrationFormError
 from app.templating import flash, render
@@ -93,14 +102,15 @@ def camera_setup_list(request: Request, session: SessionDep, user: CurrentUser) 
 
 @router.post("/camera-setups/{setup_id}/delete")
 def camera_setup_delete(
-    request: Request, session: SessionDep, admin: AdminUser, setup_id: int
+    request: Request, session: SessionDep, admin: AdminUser, setup: CameraSetupDep
 ) -> Response:
     """Admins remove a setup; recordings calibrated from it keep their calibration."""
+    setup_id, before = setup.id, audit.snapshot(setup)
     name = calibration.delete_camera_setup(session, setup_id=setup_id)
     if name is None:
         raise HTTPException(404, "No such camera setup.")
     audit.record(session, user=admin, action="delete", object_type="camera_setup",
-                 object_id=setup_id)  # fmt: skip
+                 object_id=setup_id, changes=audit.deleted(before))  # fmt: skip
     session.commit()
     flash(request, f"Camera setup “{name}” deleted.")
     return RedirectResponse("/camera-setups", status_code=303)

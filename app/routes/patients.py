@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import datetime as dt
+from typing import Annotated
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Query, Request
 from fastapi.responses import RedirectResponse, Response
 
 from app.deps import CsrfDep, CurrentUser, FormDep, PatientDep, SessionDep, VisitDep
@@ -18,9 +19,12 @@ PAGE = 50
 
 @router.get("/patients")
 def patient_list(
-    request: Request, session: SessionDep, user: CurrentUser, q: str = "", page: int = 1
+    request: Request,
+    session: SessionDep,
+    user: CurrentUser,
+    q: Annotated[str, Query(max_length=200)] = "",
+    page: Annotated[int, Query(ge=1, le=1_000_000)] = 1,
 ) -> Response:
-    page = max(page, 1)
     rows, total = patients.search_patients(session, q=q, limit=PAGE, offset=(page - 1) * PAGE)
     pages = max(1, -(-total // PAGE))
     ctx = {"rows": rows, "q": q, "page": page, "pages": pages, "total": total}
@@ -59,7 +63,12 @@ def patient_page(
 
 
 @router.get("/patients/{patient_id}/edit")
-def patient_edit(request: Request, patient: PatientDep) -> Response:
+def patient_edit(
+    request: Request, session: SessionDep, user: CurrentUser, patient: PatientDep
+) -> Response:
+    audit.record(session, user=user, action="view_edit", object_type="patient",
+                 object_id=patient.id)  # fmt: skip
+    session.commit()
     return render(request, "patient_form.html", {"patient": patient, "form": {}, "error": None})
 
 
@@ -67,13 +76,15 @@ def patient_edit(request: Request, patient: PatientDep) -> Response:
 def patient_update(
     request: Request, session: SessionDep, user: CurrentUser, patient: PatientDep, form: FormDep
 ) -> Response:
+    before = audit.snapshot(patient)
     try:
         patients.save_patient(session, patient=patient, data=PatientForm.parse(form))
     except FormError as exc:
         session.rollback()
         ctx = {"patient": patient, "form": form, "error": str(exc)}
         return render(request, "patient_form.html", ctx, status_code=422)
-    audit.record(session, user=user, action="update", object_type="patient", object_id=patient.id)
+    audit.record(session, user=user, action="update", object_type="patient", object_id=patient.id,
+                 changes=audit.diff(before, audit.snapshot(patient)))  # fmt: skip
     session.commit()
     flash(request, "Patient saved.")
     return RedirectResponse(f"/patients/{patient.id}", status_code=303)
@@ -109,6 +120,7 @@ def visit_page(
 def visit_update(
     request: Request, session: SessionDep, user: CurrentUser, visit: VisitDep, form: FormDep
 ) -> Response:
+    before = audit.snapshot(visit)
     try:
         data = VisitForm.parse(form)
         patients.save_visit(session, patient=visit.patient, visit=visit, data=data)
@@ -116,7 +128,8 @@ def visit_update(
         session.rollback()
         flash(request, str(exc), "error")
         return RedirectResponse(f"/visits/{visit.id}", status_code=303)
-    audit.record(session, user=user, action="update", object_type="visit", object_id=visit.id)
+    audit.record(session, user=user, action="update", object_type="visit", object_id=visit.id,
+                 changes=audit.diff(before, audit.snapshot(visit)))  # fmt: skip
     session.commit()
     flash(request, "Visit saved.")
     return RedirectResponse(f"/visits/{visit.id}", status_code=303)
