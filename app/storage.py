@@ -1,6 +1,7 @@
 """Where the app keeps files: the media root and its folder layout, in one place.
 
-    <media root>/videos/<sha256><ext>       uploaded recordings (content-addressed)
+    <media root>/videos/<sha256>-<id><ext>  uploaded recordings (one file per recording, so
+                                            deleting one never removes another's video)
     <media root>/analyses/<recording id>/   one analysis folder per recording (pipeline format)
     <media root>/references/<version>/      one healthy reference version
     <media root>/tmp/                       uploads being received
@@ -39,8 +40,10 @@ def stored_path(path: Path, settings: Settings | None = None) -> str:
     return str(resolved.relative_to(root)) if resolved.is_relative_to(root) else str(resolved)
 
 
-def video_path(sha256: str, suffix: str, settings: Settings | None = None) -> Path:
-    return media_root(settings) / VIDEOS / f"{sha256}{suffix}"
+def video_path(
+    sha256: str, recording_id: int, suffix: str, settings: Settings | None = None
+) -> Path:
+    return media_root(settings) / VIDEOS / f"{sha256}-{recording_id}{suffix}"
 
 
 def analysis_dir(recording_id: int, settings: Settings | None = None) -> Path:

@@ -6,14 +6,17 @@ MHR-70 keypoints built from a synthetic skeleton with chosen joint angles.
 
 from __future__ import annotations
 
+import os
+import shutil
+import subprocess
 import sys
-import types
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
+from worker.pipeline.camera import DEFAULT_HFOV_DEG, focal_from_hfov, intrinsics
 from worker.pipeline.errors import BackendUnavailableError
 from worker.pipeline.kinematics import ANGLE_NAMES, compute_angles
 from worker.pipeline.pose.base import (
@@ -22,7 +25,12 @@ from worker.pipeline.pose.base import (
     available_backends,
     create_estimator,
 )
-from worker.pipeline.pose.sam3d_body import SAM3DBodyPoseEstimator, mhr70_to_frame
+from worker.pipeline.pose.sam3d_body import (
+    UPSTREAM_COMMIT,
+    SAM3DBodyPoseEstimator,
+    find_upstream,
+    mhr70_to_frame,
+)
 
 W, H = 1280, 720
 FOCAL = float(np.hypot(W, H))  # upstream's default focal length
@@ -122,14 +130,23 @@ def person(
 
 
 class FakeEstimator:
-    """Stands in for upstream SAM3DBodyEstimator: returns queued outputs, records calls."""
+    """Stands in for upstream SAM3DBodyEstimator: returns queued outputs, records calls.
+
+    Like upstream it calls ``cam_int.to(...)`` (so a numpy array fails) and, without
+    ``cam_int``, uses the image diagonal as the focal length.
+    """
 
     def __init__(self, outputs: list[list[dict[str, Any]]]) -> None:
         self.outputs = list(outputs)
         self.calls: list[dict[str, Any]] = []
 
-    def process_one_image(self, img: np.ndarray, **kwargs: Any) -> list[dict[str, Any]]:
-        self.calls.append({"shape": img.shape, **kwargs})
+    def process_one_image(
+        self, img: np.ndarray, cam_int: Any = None, **kwargs: Any
+    ) -> list[dict[str, Any]]:
+        h, w = img.shape[:2]
+        k = cam_int.to("cpu") if cam_int is not None else None
+        focal = float(k[0, 0, 0]) if k is not None else float(np.hypot(w, h))
+        self.calls.append({"shape": img.shape, "cam_int": k, "focal": focal, **kwargs})
         return self.outputs.pop(0)
 
 
@@ -218,86 +235,243 @@ def test_registered_by_name() -> None:
     assert est.name == "sam3d_body"
 
 
-# ---- loading and its clear errors -----------------------------------------------------------
+# ---- the focal length handed to upstream -----------------------------------------------------
+
+
+def test_cam_int_is_the_pipelines_focal_as_a_torch_tensor() -> None:
+    import torch
+
+    fake = FakeEstimator([[person()], [person()], [person()]])
+    est = SAM3DBodyPoseEstimator(estimator=fake)
+    est.estimate(frame(), "right")
+    k = fake.calls[0]["cam_int"]
+    assert isinstance(k, torch.Tensor) and k.shape == (1, 3, 3) and k.dtype == torch.float32
+    prior = focal_from_hfov(W, DEFAULT_HFOV_DEG)  # not upstream's diagonal default
+    assert fake.calls[0]["focal"] == pytest.approx(prior, rel=1e-6)
+    np.testing.assert_allclose(k[0].numpy(), intrinsics(prior, (W, H)), rtol=1e-6)
+    assert est.camera == {"focal_px": pytest.approx(prior), "image_size": [W, H],
+                          "source": "prior 65° hfov"}  # fmt: skip
+    assert est.version.endswith(f"f={prior:.0f}px(prior 65° hfov)")
+    # A calibrated focal length, given at the recording's size; the worker's frames are smaller.
+    est.set_focal(1500.0, (1920, 1080), "calibration")
+    est.estimate(frame(), "right")
+    assert fake.calls[1]["focal"] == pytest.approx(1500.0 * W / 1920)
+    assert est.camera["source"] == "calibration" and "(calibration)" in est.version
+    assert len(est.version) <= 64  # analyses.backend_version is String(64)
+    with pytest.raises(ValueError, match="positive"):
+        est.set_focal(float("nan"), None)
+
+
+def test_known_focal_option() -> None:
+    fake = FakeEstimator([[person()]])
+    SAM3DBodyPoseEstimator(estimator=fake, focal_px=900.0).estimate(frame(), "right")
+    assert fake.calls[0]["focal"] == pytest.approx(900.0)
+
+
+# ---- loading through the fake upstream checkout (tests/fake_upstream/sam-3d-body) -----------
+
+FAKE_CHECKOUT = Path(__file__).resolve().parents[1] / "fake_upstream" / "sam-3d-body"
+UPSTREAM_MODULES = ("sam_3d_body", "tools", "tools.build_detector")
 
 
 @pytest.fixture
-def weights(tmp_path: Path) -> tuple[Path, Path]:
+def checkout(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A copy of the fake checkout, at the pinned commit, on the path like PYTHONPATH does."""
+    root = tmp_path / "sam-3d-body"
+    shutil.copytree(FAKE_CHECKOUT, root)
+    (root / ".git").mkdir()
+    (root / ".git" / "HEAD").write_text(UPSTREAM_COMMIT + "\n")
+    for name in UPSTREAM_MODULES:
+        monkeypatch.delitem(sys.modules, name, raising=False)
+    monkeypatch.syspath_prepend(str(root))
+    return root
+
+
+@pytest.fixture(autouse=True)
+def _forget_upstream_modules() -> Any:
+    yield
+    for name in UPSTREAM_MODULES:
+        sys.modules.pop(name, None)
+
+
+@pytest.fixture
+def weights(tmp_path: Path) -> tuple[Path, Path, Path]:
     ckpt = tmp_path / "sam-3d-body-dinov3" / "model.ckpt"
     mhr = ckpt.parent / "assets" / "mhr_model.pt"
+    vitdet = tmp_path / "vitdet"
     mhr.parent.mkdir(parents=True)
+    vitdet.mkdir()
     ckpt.write_bytes(b"fake")
     mhr.write_bytes(b"fake")
-    return ckpt, mhr
+    (vitdet / "model_final_f05665.pkl").write_bytes(b"fake")
+    return ckpt, mhr, vitdet
 
 
 @pytest.fixture
-def fake_upstream(monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
-    """A stand-in ``sam_3d_body`` package and a CUDA-less ``torch``; records the calls."""
-    calls: dict[str, Any] = {}
-    mod = types.ModuleType("sam_3d_body")
-    mod.__version__ = "1.0.0"  # type: ignore[attr-defined]
+def gpu(monkeypatch: pytest.MonkeyPatch) -> dict[str, bool]:
+    """Pretend torch sees a CUDA GPU that nothing has used yet in this process."""
+    import torch
 
-    def load_sam_3d_body(checkpoint_path: str, device: str = "cuda", mhr_path: str = "") -> Any:
-        calls["load"] = dict(checkpoint_path=checkpoint_path, device=device, mhr_path=mhr_path)
-        return "MODEL", "CFG"
+    state = {"initialized": False}
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "is_initialized", lambda: state["initialized"])
+    monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "")
+    monkeypatch.delenv("CUDA_VISIBLE_DEVICES")  # restored to unset afterwards
+    return state
 
-    class SAM3DBodyEstimator:
-        def __init__(self, **kwargs: Any) -> None:
-            calls["estimator"] = kwargs
 
-    mod.load_sam_3d_body = load_sam_3d_body  # type: ignore[attr-defined]
-    mod.SAM3DBodyEstimator = SAM3DBodyEstimator  # type: ignore[attr-defined]
-    torch = types.ModuleType("torch")
-    torch.cuda = types.SimpleNamespace(is_available=lambda: False)  # type: ignore[attr-defined]
-    monkeypatch.setitem(sys.modules, "sam_3d_body", mod)
-    monkeypatch.setitem(sys.modules, "torch", torch)
-    return calls
+def calls() -> dict[str, Any]:
+    return sys.modules["sam_3d_body"].CALLS  # type: ignore[no-any-return]
+
+
+def load(weights: tuple[Path, Path, Path], **kwargs: Any) -> SAM3DBodyPoseEstimator:
+    ckpt, mhr, vitdet = weights
+    return SAM3DBodyPoseEstimator(ckpt, mhr, detector_path=vitdet, **kwargs)
 
 
 def test_missing_package_is_a_clear_error(
-    monkeypatch: pytest.MonkeyPatch, weights: tuple[Path, Path]
+    monkeypatch: pytest.MonkeyPatch, weights: tuple[Path, Path, Path]
 ) -> None:
     monkeypatch.setitem(sys.modules, "sam_3d_body", None)  # import fails
     with pytest.raises(BackendUnavailableError, match="sam_3d_body") as info:
-        SAM3DBodyPoseEstimator(*weights, detector=None)
-    assert "pip install" in info.value.reason and info.value.code == "backend_unavailable"
+        load(weights, detector=None)
+    assert "PYTHONPATH" in info.value.reason and "no setup.py" in info.value.reason
+    assert info.value.code == "backend_unavailable"
+
+
+def test_found_through_pythonpath_in_a_fresh_interpreter(checkout: Path) -> None:
+    """The documented route: PYTHONPATH=<checkout> makes sam_3d_body *and* tools importable."""
+    repo = Path(__file__).resolve().parents[2]
+    code = "from worker.pipeline.pose.sam3d_body import find_upstream; print(find_upstream())"
+    env = {**os.environ, "PYTHONPATH": f"{checkout}{os.pathsep}{repo}"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True, timeout=120)  # fmt: skip
+    assert Path(out.stdout.strip()) == checkout.resolve()
+    env["PYTHONPATH"] = str(repo)  # without the checkout
+    failed = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                            text=True, timeout=120)  # fmt: skip
+    assert failed.returncode != 0 and "PYTHONPATH" in failed.stderr
+
+
+def test_another_tools_package_is_refused(
+    checkout: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    other = tmp_path / "elsewhere" / "tools"
+    other.mkdir(parents=True)
+    (other / "__init__.py").write_text("")
+    (other / "build_detector.py").write_text("")
+    monkeypatch.syspath_prepend(str(other.parent))  # first on the path: shadows upstream's
+    with pytest.raises(BackendUnavailableError, match="shadows upstream"):
+        find_upstream()
 
 
 @pytest.mark.parametrize("missing", ["checkpoint", "MHR model"])
 def test_missing_weights_are_a_clear_error(
-    fake_upstream: dict[str, Any], weights: tuple[Path, Path], missing: str
+    checkout: Path, gpu: dict[str, bool], weights: tuple[Path, Path, Path], missing: str
 ) -> None:
-    ckpt, mhr = weights
+    ckpt, mhr, _ = weights
     (ckpt if missing == "checkpoint" else mhr).unlink()
     with pytest.raises(BackendUnavailableError, match=f"{missing} file not found"):
-        SAM3DBodyPoseEstimator(ckpt, mhr, device="cpu", detector=None)
-    assert "load" not in fake_upstream
+        load(weights)
+    assert "load" not in calls()
 
 
-def test_missing_detector_weights_are_a_clear_error(
-    fake_upstream: dict[str, Any], weights: tuple[Path, Path]
+def test_missing_detector_file_is_our_error_not_detectrons(
+    checkout: Path, gpu: dict[str, bool], weights: tuple[Path, Path, Path]
 ) -> None:
-    with pytest.raises(BackendUnavailableError, match="detector_path"):
-        SAM3DBodyPoseEstimator(*weights, device="cpu", detector="vitdet")
+    _, _, vitdet = weights
+    (vitdet / "model_final_f05665.pkl").unlink()
+    from tools.build_detector import HumanDetector  # the fake, like upstream, asserts
+
+    with pytest.raises(AssertionError, match="not found"):
+        HumanDetector(name="vitdet", device="cuda", path=str(vitdet))
+    with pytest.raises(BackendUnavailableError, match=r"model_final_f05665\.pkl not found"):
+        load(weights)
+    with pytest.raises(BackendUnavailableError, match="detector_path not set"):
+        load((*weights[:2], None))  # type: ignore[arg-type]
+    assert "load" not in calls()
+
+
+def test_detector_file_itself_is_accepted(
+    checkout: Path, gpu: dict[str, bool], weights: tuple[Path, Path, Path]
+) -> None:
+    ckpt, mhr, vitdet = weights
+    SAM3DBodyPoseEstimator(ckpt, mhr, detector_path=vitdet / "model_final_f05665.pkl")
+    assert calls()["detector"] == dict(name="vitdet", device="cuda", path=str(vitdet))
 
 
 def test_no_cuda_is_a_clear_error(
-    fake_upstream: dict[str, Any], weights: tuple[Path, Path]
+    checkout: Path, weights: tuple[Path, Path, Path], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    with pytest.raises(BackendUnavailableError, match="CUDA") as info:
-        SAM3DBodyPoseEstimator(*weights, detector=None)
-    assert "device='cpu'" in info.value.reason
-    assert "load" not in fake_upstream
+    import torch
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(BackendUnavailableError, match="needs a CUDA GPU"):
+        load(weights)
+    assert "load" not in calls()
 
 
-def test_cpu_when_asked_loads_with_upstream_signature(
-    fake_upstream: dict[str, Any], weights: tuple[Path, Path]
+@pytest.mark.parametrize("device", ["cpu", "mps", "cuda:x"])
+def test_device_must_be_cuda(
+    checkout: Path, gpu: dict[str, bool], weights: tuple[Path, Path, Path], device: str
 ) -> None:
-    ckpt, mhr = weights
-    est = SAM3DBodyPoseEstimator(ckpt, mhr, device="cpu", detector=None)
-    assert fake_upstream["load"] == dict(checkpoint_path=str(ckpt), device="cpu", mhr_path=str(mhr))
-    assert fake_upstream["estimator"] == dict(
-        sam_3d_body_model="MODEL", model_cfg="CFG", human_detector=None
-    )
-    assert est.version == "sam_3d_body 1.0.0 (sam-3d-body-dinov3)"
+    with pytest.raises(BackendUnavailableError, match="CUDA GPU only"):
+        load(weights, device=device)
+
+
+def test_fake_upstream_fails_on_another_gpu_like_upstream(checkout: Path) -> None:
+    import sam_3d_body  # the fake
+
+    model, cfg = sam_3d_body.load_sam_3d_body("x", device="cuda:1")
+    est = sam_3d_body.SAM3DBodyEstimator(sam_3d_body_model=model, model_cfg=cfg)
+    with pytest.raises(RuntimeError, match="same device"):
+        est.process_one_image(frame())
+
+
+def test_cuda_index_becomes_cuda_visible_devices(
+    checkout: Path, gpu: dict[str, bool], weights: tuple[Path, Path, Path]
+) -> None:
+    est = load(weights, device="cuda:1")
+    assert os.environ["CUDA_VISIBLE_DEVICES"] == "1"
+    assert calls()["load"]["device"] == "cuda"  # what upstream's "cuda" batches match
+    assert calls()["load"]["cuda_visible_devices"] == "1"
+    assert calls()["detector"]["device"] == "cuda"
+    calls()["estimator"]  # built
+    assert est.estimate(frame(), "right").note == "no person detected"  # runs, no mismatch
+    assert est.upstream["device"] == "cuda:1 -> cuda"
+
+
+def test_cuda_index_after_cuda_started_is_refused(
+    checkout: Path, gpu: dict[str, bool], weights: tuple[Path, Path, Path]
+) -> None:
+    gpu["initialized"] = True
+    with pytest.raises(BackendUnavailableError, match="CUDA_VISIBLE_DEVICES=1"):
+        load(weights, device="cuda:1")
+    assert "CUDA_VISIBLE_DEVICES" not in os.environ
+    assert load(weights, device="cuda:0").estimate(frame(), "right").note == "no person detected"
+
+
+def test_loads_with_upstream_signature(
+    checkout: Path, gpu: dict[str, bool], weights: tuple[Path, Path, Path]
+) -> None:
+    ckpt, mhr, vitdet = weights
+    est = load(weights)
+    assert calls()["load"] == dict(checkpoint_path=str(ckpt), device="cuda", mhr_path=str(mhr),
+                                   cuda_visible_devices=None)  # fmt: skip
+    assert calls()["detector"] == dict(name="vitdet", device="cuda", path=str(vitdet))
+    built = calls()["estimator"]
+    assert built["model_cfg"] == "CFG" and built["human_detector"] is not None
+    assert est.version == f"sam_3d_body {UPSTREAM_COMMIT[:7]} sam-3d-body-dinov3"
+    assert "the pinned commit" in est.upstream["checkout"]
+    # One frame through the fake upstream: our focal reaches it as cam_int.
+    upstream = sys.modules["sam_3d_body"]
+    est._estimator.outputs.append([person()])  # type: ignore[union-attr]
+    assert est.estimate(frame(), "right").note == ""
+    assert upstream.CALLS["frames"][-1]["focal"] == pytest.approx(focal_from_hfov(W))
+
+
+def test_without_detector(
+    checkout: Path, gpu: dict[str, bool], weights: tuple[Path, Path, Path]
+) -> None:
+    load((*weights[:2], None), detector=None)  # type: ignore[arg-type]
+    assert calls()["estimator"]["human_detector"] is None and "detector" not in calls()

@@ -21,7 +21,7 @@ import numpy as np
 
 from worker.pipeline import video
 from worker.pipeline.camera import LOW_CONFIDENCE, Calibration
-from worker.pipeline.errors import NoPersonError, PoseError
+from worker.pipeline.errors import NoPersonError, PoseError, VideoTooShortError
 from worker.pipeline.kinematics import Angles, KinematicsParams, compute_angles
 from worker.pipeline.pose.base import (
     BODY_INDEX,
@@ -66,7 +66,8 @@ class AnalysisParams:
 
 @dataclass(frozen=True)
 class Analysis:
-    """Result of `analyze`: the media facts, poses, angles, previews and warnings."""
+    """Result of `analyze`: the media facts, poses, angles, previews and warnings; ``decoding``
+    is what decoding the file found (``video.DecodeReport``), kept in summary.json."""
 
     info: video.MediaInfo
     pose: PoseSequence
@@ -75,6 +76,7 @@ class Analysis:
     previews: list[tuple[int, np.ndarray]]
     warnings: list[str]
     backend_version: str
+    decoding: video.DecodeReport | None = None
 
 
 # Models are slow to create: one estimator per (backend, options) per process, reused.
@@ -147,11 +149,13 @@ def estimate_poses(
     hand: Hand,
     params: AnalysisParams,
     progress: Progress | None = None,
+    report: video.DecodeReport | None = None,
 ) -> tuple[PoseSequence, list[tuple[int, np.ndarray]], str]:
     """Run the pose backend over every resampled frame, in time order.
 
     Decoding runs one thread ahead of the models; the MediaPipe backend runs Pose and Hands in
     two threads. Frames are never all in memory: only a few preview copies are kept.
+    ``report`` is filled with what decoding found (damaged packets, where the frames end).
 
     Returns:
         (poses, preview frames [(index, rgb (h, w, 3) uint8 at ≤720 px)], backend version).
@@ -162,7 +166,9 @@ def estimate_poses(
     est.reset()
     out: list[tuple[float, PoseFrame]] = []
     previews: list[tuple[int, np.ndarray]] = []
-    frames = video.iter_frames(path, info, params.video, max_side=params.model_max_side)
+    frames = video.iter_frames(
+        path, info, params.video, max_side=params.model_max_side, report=report
+    )
     for frame in prefetch(frames) if params.workers != 1 else frames:
         pf = est.estimate(frame.rgb, hand)
         if frame.scale != 1.0:  # image keypoints back into the recording's pixels
@@ -206,12 +212,20 @@ def analyze(
     if progress:
         progress("video", 0.0)
     info = info or video.probe(path, params.video)
-    pose, previews, version = estimate_poses(path, info, hand, params, progress)
+    decoding = video.DecodeReport()
+    pose, previews, version = estimate_poses(path, info, hand, params, progress, decoding)
+    damage = video.integrity_warnings(info, decoding)
     if len(pose) == 0:
         raise PoseError("No frames could be analysed in this video.")
     if len(pose) < params.video.min_duration_s * params.video.fps:
         # The container stated no (or a wrong) duration; the decoded frames decide.
-        video.check_duration(len(pose) / params.video.fps, params.video)
+        try:
+            video.check_duration(len(pose) / params.video.fps, params.video)
+        except VideoTooShortError as exc:
+            ends_early = [w for w in damage if w.startswith(video.ENDS_EARLY)]
+            if ends_early:  # say why it is short: the file is cut off
+                raise VideoTooShortError(f"{exc.reason} {ends_early[0]}") from None
+            raise
     person = np.isfinite(pose.body_world).all(axis=(1, 2))
     if not person.any():
         raise NoPersonError(
@@ -232,8 +246,9 @@ def analyze(
         angles=angles,
         calibration=calibration,
         previews=sorted(previews, key=lambda p: p[0]),
-        warnings=collect_warnings(pose, angles, calibration),
+        warnings=damage + collect_warnings(pose, angles, calibration),
         backend_version=version,
+        decoding=decoding,
     )
 
 

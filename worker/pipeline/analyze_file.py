@@ -14,7 +14,6 @@ from __future__ import annotations
 import logging
 import os
 import shutil
-import threading
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -108,7 +107,7 @@ def analyze_file(
     cal = given if given is not None else calibrate(path, info, setup)
     frame = calibration_frame(path, info, cal)
     result = analyze(path, hand, params, cal, progress, info=info)
-    work = out.with_name(f"{out.name}.tmp-{os.getpid()}-{threading.get_ident()}")
+    work = artifacts.work_dir(out)
     shutil.rmtree(work, ignore_errors=True)
     try:
         artifacts.write_analysis(result, work)

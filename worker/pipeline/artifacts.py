@@ -3,7 +3,9 @@
 angles.csv      time_s, valid, then the 18 angles as <name>_deg (ANGLE_NAMES order)
 keypoints.npz   camera-frame and gravity-aligned 3D keypoints, 2D keypoints, scores
 summary.json    media facts, backend + versions, calibration, frame counts, per-angle
-                median and range, warnings; "synthetic": true for generated data
+                median and range, warnings, what decoding found (damaged ranges, where the
+                frames end); "synthetic": true for generated data. Strict JSON: a value that
+                is not a finite number is null, never NaN or Infinity
 overlays/       a few PNG frames with skeleton and hand drawn; angles.png, the time series
 calibration_frame.jpg   the frame the calibration used, at the recording's own size (clicked
                 box corners are in its pixels)
@@ -13,7 +15,10 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
+import shutil
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -81,13 +86,31 @@ def angle_stats(angles: Angles) -> dict[str, dict[str, float | None]]:
 
 
 def write_summary(path: Path, summary: dict[str, Any]) -> None:
-    path.write_text(json.dumps({"schema": SCHEMA, **summary}, indent=2, default=_json_default))
+    text = json.dumps({"schema": SCHEMA, **finite_json(summary)}, indent=2, allow_nan=False)
+    path.write_text(text)
 
 
-def _json_default(obj: object) -> object:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    raise TypeError(f"cannot serialise {type(obj).__name__}")
+def finite_json(value: Any) -> Any:
+    """``value`` as strict JSON data: NaN and ±inf become None, numpy scalars and arrays plain
+    numbers and lists, tuples lists (for summary.json and for JSON columns, which PostgreSQL
+    refuses NaN in).
+
+    Example: ``finite_json({"d": float("nan"), "xs": (1.0, np.inf)}) == {"d": None,
+    "xs": [1.0, None]}``.
+    """
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    elif isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): finite_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_json(v) for v in value]
+    if value is None or isinstance(value, str | int | bool):
+        return value
+    raise TypeError(f"cannot serialise {type(value).__name__}")
 
 
 @dataclass(frozen=True)
@@ -151,6 +174,7 @@ def write_analysis(
         "angles": angle_stats(angles),
         "overlays": [f"overlays/{n}" for n in overlays],
         "warnings": list(result.warnings),
+        "decoding": result.decoding.as_dict() if result.decoding else None,
         **(extra or {}),
     }
     write_summary(out / SUMMARY_JSON, summary)
@@ -176,6 +200,29 @@ def _frames_block(angles: Angles) -> dict[str, Any]:
         "valid_fraction": round(float(angles.valid.mean()), 4) if n else 0.0,
         "fps": float(1.0 / np.median(np.diff(angles.times_s))) if n > 1 else None,
     }
+
+
+def work_dir(out: str | Path) -> Path:
+    """The private folder beside ``out`` that this thread writes an analysis into before
+    swapping it in whole (``<name>.tmp-<pid>-<thread>``)."""
+    out = Path(out)
+    return out.with_name(f"{out.name}.tmp-{os.getpid()}-{threading.get_ident()}")
+
+
+def work_dirs(out: str | Path) -> list[Path]:
+    """The folders beside ``out`` that belong to it: work folders of analyses (``<name>.tmp-*``)
+    and of re-calibrations (``<name>.recal-*``, ``<name>.old-*``), left behind when the process
+    writing them was killed."""
+    out = Path(out)
+    if not out.parent.is_dir():
+        return []
+    return sorted(p for p in out.parent.glob(f"{out.name}.*") if p.is_dir())
+
+
+def remove_analysis(out: str | Path) -> None:
+    """Delete an analysis folder and every work folder of it (``work_dirs``)."""
+    for folder in [Path(out), *work_dirs(out)]:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def write_calibration_frame(rgb: np.ndarray, folder: str | Path) -> Path:

@@ -1,6 +1,7 @@
 """GPU pose backend: Meta's SAM 3D Body (MHR-70 keypoints), registered as ``"sam3d_body"``.
 
-Upstream is facebookresearch/sam-3d-body; this module follows, without copying:
+Upstream is facebookresearch/sam-3d-body (pinned ``UPSTREAM_COMMIT``); this module follows,
+without copying:
 
 - ``sam_3d_body/__init__.py``: exports ``load_sam_3d_body`` and ``SAM3DBodyEstimator``.
 - ``sam_3d_body/build_models.py``: ``load_sam_3d_body(checkpoint_path, device="cuda",
@@ -13,28 +14,40 @@ Upstream is facebookresearch/sam-3d-body; this module follows, without copying:
   nms_thr=0.3, use_mask=False, ...)`` -> one dict per person with ``pred_keypoints_3d`` (70, 3),
   ``pred_keypoints_2d`` (70, 2), ``pred_cam_t`` (3,), ``bbox`` (4,) xyxy, ``focal_length``, ...
   A numpy image is taken as **RGB** (a path is read as BGR and converted); the estimator
-  converts to BGR itself for the detector. Without a detector the whole frame is one person box;
-  without an FOV estimator the focal length defaults to the image diagonal. Note: the upstream
-  estimator moves its batch to ``"cuda"`` unconditionally, so ``device="cpu"`` is for tests and
-  debugging with a patched upstream only.
-- ``tools/build_detector.py`` (repository root, not inside the package): ``HumanDetector(
-  name="vitdet", device=..., path=...)``, a detectron2 ViTDet-H that returns boxes only, no
-  scores. With an empty ``path`` it downloads its weights, so here ``detector_path`` is required.
+  converts to BGR itself for the detector. Without a detector the whole frame is one person box.
+  ``cam_int`` must be a **torch tensor** (1, 3, 3) (upstream calls ``cam_int.to(batch["img"])``);
+  without it the focal length is the image diagonal (``data/utils/prepare_batch.py``), so this
+  adapter always passes the pipeline's own focal (see ``set_focal``) and records it in
+  ``version`` / ``camera``.
+- The estimator moves every batch to ``"cuda"`` unconditionally (``recursive_to(batch,
+  "cuda")``): a model on ``cuda:1`` or the CPU fails with a device mismatch. Hence the device
+  rule: only ``"cuda"`` / ``"cuda:N"``; for N > 0 the adapter sets ``CUDA_VISIBLE_DEVICES`` so
+  that GPU N is the process's only (``cuda``) device -- possible only before CUDA is first used
+  in the process, else it says to set ``CUDA_VISIBLE_DEVICES`` for the worker instead.
+- ``tools/build_detector.py`` (repository root, not inside the package; ``tools`` has no
+  ``__init__.py``): ``HumanDetector(name="vitdet", device=..., path=...)``, a detectron2
+  ViTDet-H that loads ``os.path.join(path, "model_final_f05665.pkl")`` (an empty ``path``
+  downloads it; a folder without it fails inside detectron2's checkpointer with an
+  AssertionError). The adapter checks that file first.
 - ``sam_3d_body/models/heads/mhr_head.py``: keypoints are MHR joints in metres with the y and z
   axes flipped ("camera system difference"), i.e. OpenCV camera axes (x right, y down,
   z forward), body-centred; the camera frame is ``pred_keypoints_3d + pred_cam_t``.
 - ``sam_3d_body/metadata/mhr70.py``: names of the 70 keypoints (``_MHR_BODY``/``_MHR_HAND``).
 
-Install on a GPU worker (not on PyPI, so the ``gpu`` extra stays empty):
-    1. PyTorch with CUDA, then upstream's INSTALL.md dependencies, and detectron2
-       (``pip install 'git+https://github.com/facebookresearch/detectron2.git'``) for ViTDet.
-    2. ``git clone https://github.com/facebookresearch/sam-3d-body`` and ``pip install -e .``
-       inside it, or put the checkout on ``PYTHONPATH`` (its ``tools/`` must be importable for
-       the detector).
-    3. ``huggingface-cli download facebook/sam-3d-body-dinov3 --local-dir <dir>`` (gated: accept
-       the licence first) and point ``checkpoint_path`` at ``<dir>/model.ckpt`` and ``mhr_path``
-       at ``<dir>/assets/mhr_model.pt``; put ViTDet's ``model_final_f05665.pkl`` in a folder
-       and point ``detector_path`` at it.
+Install on a GPU worker (README "GPU backends"; not on PyPI, so the ``gpu`` extra stays empty).
+Upstream has **no** ``setup.py`` / ``pyproject.toml``, so ``pip install -e .`` fails: the
+checkout is used through ``PYTHONPATH``, which makes both ``sam_3d_body`` and ``tools``
+importable::
+
+    git clone https://github.com/facebookresearch/sam-3d-body /opt/sam-3d-body
+    git -C /opt/sam-3d-body checkout b5c765a0d89d789985e186d396315e7590887b94
+    export PYTHONPATH=/opt/sam-3d-body      # the worker's environment
+    # + upstream INSTALL.md's dependencies and detectron2 @ a1ce2f9 in the worker's venv
+    hf download facebook/sam-3d-body-dinov3 --local-dir /models/sam-3d-body-dinov3  # gated
+    # ViTDet-H: /models/vitdet/model_final_f05665.pkl
+
+``find_upstream`` checks that both come from the same checkout (another ``tools`` package on
+the path would shadow upstream's).
 
 Mapping to a PoseFrame (DESIGN §3.3, §6): body and hand come from one body model, so the hand is
 the patient's own anatomical side (no image-nearest matching) and its wrist *is* the body wrist.
@@ -46,18 +59,33 @@ them, but they are guesses); the hand score is 1 when the tested wrist is inside
 
 from __future__ import annotations
 
+import importlib
 import logging
+import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from worker.pipeline.calibration.backends.runner import (
+    commit_note,
+    git_commit,
+    gpu_index,
+    visible_devices,
+    worker_visible_devices,
+)
+from worker.pipeline.camera import DEFAULT_HFOV_DEG, focal_from_hfov, intrinsics
 from worker.pipeline.errors import BackendUnavailableError
 from worker.pipeline.pose.base import BODY_INDEX, J_BODY, J_HAND, Hand, PoseFrame, register
 from worker.pipeline.pose.selection import PatientTrack, SelectionParams
 
 log = logging.getLogger(__name__)
 
+UPSTREAM = "facebookresearch/sam-3d-body"
+UPSTREAM_COMMIT = "b5c765a0d89d789985e186d396315e7590887b94"
+DETECTOR_FILE = "model_final_f05665.pkl"  # ViTDet-H, COCO cascade Mask R-CNN (detectron2 zoo)
+DETECTOR_CONFIG = "cascade_mask_rcnn_vitdet_h_75ep.py"  # in upstream's tools/
 N_MHR = 70
 # MHR-70 numbers of BODY_JOINTS (left/right shoulder, elbow, wrist, hip), from mhr70.py.
 _MHR_BODY = (5, 6, 7, 8, 62, 41, 9, 10)
@@ -139,19 +167,58 @@ def mhr70_to_frame(
     )
 
 
+@dataclass(frozen=True)
+class Focal:
+    """The focal length handed to upstream as ``cam_int``.
+
+    Attributes:
+        focal_px: focal length in pixels at ``image_size``.
+        image_size: (width, height) the focal length belongs to; scaled to each frame's width.
+        source: where it comes from ("hfov prior 65°", "calibration", a setup's name, ...).
+    """
+
+    focal_px: float
+    image_size: tuple[int, int] | None
+    source: str
+
+    def at(self, width: int, height: int) -> float:
+        """The focal length for a frame (width, height) px, e.g. the worker's downscaled one."""
+        if self.image_size is None:
+            return self.focal_px
+        return self.focal_px * width / float(self.image_size[0])
+
+
+def cam_int(focal_px: float, size: tuple[int, int]) -> Any:
+    """Upstream's ``cam_int``: a float32 torch tensor (1, 3, 3), principal point at the centre.
+
+    Args:
+        focal_px: focal length in pixels for this frame.
+        size: (width, height) of the frame.
+    """
+    import torch
+
+    if not (np.isfinite(focal_px) and focal_px > 0):
+        raise ValueError(f"focal length must be a positive number of pixels, got {focal_px}")
+    return torch.as_tensor(intrinsics(focal_px, size), dtype=torch.float32).unsqueeze(0)
+
+
 class SAM3DBodyPoseEstimator:
     """SAM 3D Body (upstream ``SAM3DBodyEstimator``) with the patient rule of ``selection``.
 
     Args:
         checkpoint_path: the ``model.ckpt`` file (its folder or parent holds model_config.yaml).
         mhr_path: the MHR rig file, ``assets/mhr_model.pt`` of the checkpoint folder.
-        device: ``"cuda"`` (or ``"cuda:N"``); ``"cpu"`` only when asked for explicitly.
+        device: ``"cuda"`` or ``"cuda:N"`` (see the device rule in the module docstring).
         detector: upstream ``HumanDetector`` name (``"vitdet"``), or None to treat the whole
             frame as one person box (only when nobody else is ever in view).
-        detector_path: folder with the detector's weights (required when ``detector`` is set:
-            upstream would otherwise download them).
+        detector_path: folder holding ``model_final_f05665.pkl`` (or that file itself);
+            required when ``detector`` is set (upstream would otherwise download it).
         bbox_threshold, nms_threshold: the detector's box score and NMS thresholds.
         selection: patient thresholds.
+        hfov_deg: horizontal field of view giving the focal length until ``set_focal`` is
+            called (the pipeline's prior, ``camera.DEFAULT_HFOV_DEG``).
+        focal_px, focal_image_size: a known focal length (px at that (w, h)), e.g. a camera
+            setup's; overrides ``hfov_deg``.
         estimator: an already-built upstream estimator (anything with ``process_one_image``);
             skips all loading (tests, or a worker that shares one model).
     """
@@ -168,19 +235,47 @@ class SAM3DBodyPoseEstimator:
         bbox_threshold: float = 0.5,
         nms_threshold: float = 0.3,
         selection: SelectionParams | None = None,
+        hfov_deg: float = DEFAULT_HFOV_DEG,
+        focal_px: float | None = None,
+        focal_image_size: tuple[int, int] | None = None,
         estimator: Any | None = None,
     ) -> None:
         self._bbox_thr = bbox_threshold
         self._nms_thr = nms_threshold
         self._selection = selection or SelectionParams()
         self._track: PatientTrack | None = None
+        self._hfov = float(hfov_deg)
+        self._focal: Focal | None = None
+        if focal_px is not None:
+            self.set_focal(focal_px, focal_image_size, "given")
+        self.camera: dict[str, Any] = {}
+        self.upstream: dict[str, Any] = {}
         if estimator is not None:
             self._estimator: Any | None = estimator
-            self.version = f"sam_3d_body {getattr(estimator, 'version', 'injected')}"
-            return
-        self._estimator, self.version = _load(
-            checkpoint_path, mhr_path, device, detector, detector_path
-        )
+            self._base_version = f"sam_3d_body {getattr(estimator, 'version', 'injected')}"
+        else:
+            self._estimator, self._base_version, self.upstream = _load(
+                checkpoint_path, mhr_path, device, detector, detector_path
+            )
+        # Upstream commit and checkpoint, then the focal length of the last frame (the database
+        # keeps 64 characters).
+        self.version = self._base_version[:64]
+
+    def set_focal(
+        self, focal_px: float, image_size: tuple[int, int] | None, source: str = "calibration"
+    ) -> None:
+        """Use a known focal length (px at ``image_size`` (w, h)) for the following frames."""
+        if not (np.isfinite(focal_px) and focal_px > 0):
+            raise ValueError(f"focal length must be a positive number of pixels, got {focal_px}")
+        size = (int(image_size[0]), int(image_size[1])) if image_size is not None else None
+        self._focal = Focal(float(focal_px), size, source)
+
+    def focal_for(self, width: int, height: int) -> Focal:
+        """The focal length used for a (width, height) frame, and where it comes from."""
+        if self._focal is not None:
+            return Focal(self._focal.at(width, height), (width, height), self._focal.source)
+        return Focal(focal_from_hfov(width, self._hfov), (width, height),
+                     f"prior {self._hfov:g}° hfov")  # fmt: skip
 
     def reset(self) -> None:
         self._track = None
@@ -197,8 +292,14 @@ class SAM3DBodyPoseEstimator:
         h, w = rgb.shape[:2]
         if self._track is None:
             self._track = PatientTrack(w, self._selection)
+        focal = self.focal_for(w, h)
+        self.camera = {"focal_px": focal.focal_px, "image_size": [w, h], "source": focal.source}
+        self.version = f"{self._base_version} f={focal.focal_px:.0f}px({focal.source})"[:64]
         people = self._estimator.process_one_image(
-            rgb, bbox_thr=self._bbox_thr, nms_thr=self._nms_thr
+            rgb,
+            cam_int=cam_int(focal.focal_px, (w, h)),
+            bbox_thr=self._bbox_thr,
+            nms_thr=self._nms_thr,
         )
         if not people:
             return PoseFrame.empty("no person detected")
@@ -229,27 +330,95 @@ class SAM3DBodyPoseEstimator:
         return sorted(range(len(frames)), key=distance)
 
 
+def find_upstream() -> Path:
+    """The sam-3d-body checkout on the path: ``sam_3d_body`` and ``tools`` from one folder.
+
+    Raises:
+        BackendUnavailableError: not importable, or ``tools`` comes from somewhere else.
+    """
+    try:
+        package = importlib.import_module("sam_3d_body")
+    except ImportError as exc:
+        raise BackendUnavailableError(
+            "SAM 3D Body is not installed (Python package 'sam_3d_body' not importable). Its "
+            "repository has no setup.py, so `pip install -e .` does not work: clone "
+            f"{UPSTREAM} at {UPSTREAM_COMMIT[:12]} and put the checkout on the worker's "
+            "PYTHONPATH (README, 'GPU backends'), or choose the 'mediapipe' backend. "
+            f"({exc})"
+        ) from exc
+    root = Path(str(package.__file__)).resolve().parent.parent
+    try:
+        detector_module = importlib.import_module("tools.build_detector")
+    except ImportError as exc:
+        raise BackendUnavailableError(
+            f"SAM 3D Body's detector (tools/build_detector.py) is not importable, though "
+            f"sam_3d_body was found in {root}: put that checkout itself on PYTHONPATH (not "
+            "only its package), or set detector=None."
+        ) from exc
+    tools_root = Path(str(detector_module.__file__)).resolve().parent.parent
+    if tools_root != root:
+        raise BackendUnavailableError(
+            f"'tools.build_detector' was imported from {tools_root}, but sam_3d_body from "
+            f"{root}: another 'tools' package shadows upstream's; put {root} first on "
+            "PYTHONPATH."
+        )
+    return root
+
+
+def _detector_folder(detector: str, detector_path: str | Path | None, root: Path) -> Path:
+    """The folder to hand to upstream's HumanDetector, after checking its files exist."""
+    path = Path(detector_path) if detector_path else None
+    if path is not None and path.is_file() and path.name == DETECTOR_FILE:
+        path = path.parent
+    if path is None or not (path / DETECTOR_FILE).is_file():
+        raise BackendUnavailableError(
+            f"SAM 3D Body detector {detector!r}: {DETECTOR_FILE} not found in "
+            f"{str(detector_path or '(detector_path not set)')!r} (upstream would fail inside "
+            "detectron2 with an AssertionError). Download ViTDet-H's weights from detectron2's "
+            f"model zoo into that folder (BBT_SAM3D_BODY_DETECTOR_PATH), or set detector=None "
+            "to treat the whole frame as the patient."
+        )
+    if not (root / "tools" / DETECTOR_CONFIG).is_file():
+        raise BackendUnavailableError(
+            f"SAM 3D Body's detector config tools/{DETECTOR_CONFIG} is missing from {root}: "
+            f"check out {UPSTREAM} at {UPSTREAM_COMMIT[:12]}."
+        )
+    return path
+
+
+def _cuda_device(device: str, torch: Any) -> str:
+    """Apply the device rule; returns the device string upstream gets ("cuda")."""
+    index = gpu_index(device, "SAM 3D Body")
+    visible = visible_devices(index, worker_visible_devices())
+    if visible is not None:
+        if torch.cuda.is_initialized():
+            raise BackendUnavailableError(
+                f"SAM 3D Body moves every batch to 'cuda' (GPU 0), so {device!r} needs "
+                f"CUDA_VISIBLE_DEVICES={visible} before CUDA starts; CUDA is already in use in "
+                f"this process: set CUDA_VISIBLE_DEVICES={visible} and BBT_GPU_DEVICE=cuda for "
+                "the worker instead."
+            )
+        os.environ["CUDA_VISIBLE_DEVICES"] = visible
+        log.info("SAM 3D Body: %s -> CUDA_VISIBLE_DEVICES=%s, device 'cuda'", device, visible)
+    if not torch.cuda.is_available():
+        raise BackendUnavailableError(
+            "SAM 3D Body needs a CUDA GPU and none is available here (torch "
+            f"{getattr(torch, '__version__', '?')}): run it on the GPU worker, or choose "
+            "'mediapipe'."
+        )
+    return "cuda"
+
+
 def _load(
     checkpoint_path: str | Path | None,
     mhr_path: str | Path | None,
     device: str,
     detector: str | None,
     detector_path: str | Path | None,
-) -> tuple[Any, str]:
+) -> tuple[Any, str, dict[str, Any]]:
     """Build the upstream estimator, or raise BackendUnavailableError saying what to fix."""
-    if not (device == "cpu" or device.startswith("cuda")):
-        raise BackendUnavailableError(
-            f"SAM 3D Body: device must be 'cuda' or 'cpu', not {device!r}."
-        )
-    try:
-        import sam_3d_body
-        from sam_3d_body import SAM3DBodyEstimator, load_sam_3d_body
-    except ImportError as exc:
-        raise BackendUnavailableError(
-            "SAM 3D Body is not installed (Python package 'sam_3d_body' not importable): clone "
-            "facebookresearch/sam-3d-body on the GPU worker and `pip install -e .` it (see "
-            f"worker/pipeline/pose/sam3d_body.py), or choose the 'mediapipe' backend. ({exc})"
-        ) from exc
+    gpu_index(device, "SAM 3D Body")  # refuse "cpu" & co. before importing anything
+    root = find_upstream()
     for what, path, hint in (
         ("checkpoint", checkpoint_path, "model.ckpt of facebook/sam-3d-body-dinov3"),
         ("MHR model", mhr_path, "assets/mhr_model.pt beside the checkpoint"),
@@ -259,38 +428,34 @@ def _load(
                 f"SAM 3D Body {what} file not found at {str(path or '(not set)')!r}: download "
                 f"it ({hint}) and set its path in the settings."
             )
-    if detector and (not detector_path or not Path(detector_path).exists()):
-        raise BackendUnavailableError(
-            f"SAM 3D Body detector {detector!r} weights not found at "
-            f"{str(detector_path or '(not set)')!r}: set detector_path to the folder holding "
-            "them, or detector=None to treat the whole frame as the patient."
-        )
-    if device.startswith("cuda"):
-        import torch
+    folder = _detector_folder(detector, detector_path, root) if detector else None
+    import torch
 
-        if not torch.cuda.is_available():
-            raise BackendUnavailableError(
-                "SAM 3D Body needs a CUDA GPU and none is available here: run it on a GPU "
-                "worker, pass device='cpu' explicitly (very slow), or choose 'mediapipe'."
-            )
-    log.info("loading SAM 3D Body from %s on %s", checkpoint_path, device)
-    model, model_cfg = load_sam_3d_body(str(checkpoint_path), device=device, mhr_path=str(mhr_path))
+    upstream_device = _cuda_device(device, torch)
+    package = importlib.import_module("sam_3d_body")
+    log.info("loading SAM 3D Body from %s on %s (%s)", checkpoint_path, device, root)
+    model, model_cfg = package.load_sam_3d_body(
+        str(checkpoint_path), device=upstream_device, mhr_path=str(mhr_path)
+    )
     human_detector = None
     if detector:
-        try:
-            from tools.build_detector import HumanDetector
-        except ImportError as exc:
-            raise BackendUnavailableError(
-                "SAM 3D Body's detector lives in the repository's tools/ folder, which is not "
-                "importable: put the sam-3d-body checkout on PYTHONPATH, or set detector=None."
-            ) from exc
-        human_detector = HumanDetector(name=detector, device=device, path=str(detector_path))
-    estimator = SAM3DBodyEstimator(
+        detector_module = importlib.import_module("tools.build_detector")
+        human_detector = detector_module.HumanDetector(
+            name=detector, device=upstream_device, path=str(folder)
+        )
+    estimator = package.SAM3DBodyEstimator(
         sam_3d_body_model=model, model_cfg=model_cfg, human_detector=human_detector
     )
-    upstream = getattr(sam_3d_body, "__version__", "?")
-    version = f"sam_3d_body {upstream} ({Path(str(checkpoint_path)).parent.name})"
-    return estimator, version
+    commit = git_commit(root)
+    tag = commit[:7] if commit else str(getattr(package, "__version__", "?"))
+    version = f"sam_3d_body {tag} {Path(str(checkpoint_path)).parent.name}"
+    upstream = {
+        "checkout": commit_note(root, UPSTREAM_COMMIT),
+        "device": f"{device} -> {upstream_device}",
+        "cuda_visible_devices": os.environ.get("CUDA_VISIBLE_DEVICES"),
+        "detector": f"{detector} ({folder / DETECTOR_FILE})" if folder else "none",
+    }
+    return estimator, version, upstream
 
 
 @register("sam3d_body", queue="gpu")
