@@ -4,6 +4,8 @@ set status. Persistence lives in ``app.services``; only ``worker.tasks`` imports
 Every job is idempotent: a recording already ``done`` is left alone; otherwise it is redone
 from the start, its analysis written to a private folder and swapped in whole, and its result
 rows replaced, so a job killed anywhere and run again ends in the same state.
+An analysis writes only to the upload it started on (``analyses.current``): a recording deleted
+while it runs stops it at its next progress write, and its results are dropped.
 Logs name recordings by id only, never patient data.
 """
 
@@ -16,8 +18,11 @@ from collections.abc import Callable
 
 from app.config import get_settings
 from app.db import session_scope
-from app.models import Recording, ReferenceSet, Status
+from app.models import Recording, ReferenceSet
 from app.services import analyses, reference_builds, scores
+from app.services.analyses import AnalysisJob
+from app.services.jobs import DB_OUTAGE_ERRORS
+from worker.pipeline import artifacts
 from worker.pipeline.analyze_file import analyze_file
 from worker.pipeline.errors import PipelineError
 
@@ -27,12 +32,17 @@ log = logging.getLogger(__name__)
 STAGE_START = {"calibrating": 0.0, "pose": 0.05, "kinematics": 0.9, "scoring": 0.95}
 
 
+class RecordingGoneError(Exception):
+    """The recording a job analyses was deleted (or no longer holds its video): stop."""
+
+
 class ProgressWriter:
     """Writes (status, stage text, fraction) to the recording row, at most twice a second, each
-    in its own short transaction so the page sees it while the job runs."""
+    in its own short transaction so the page sees it while the job runs. Raises
+    ``RecordingGoneError`` (through the pipeline) once the job's recording is gone."""
 
-    def __init__(self, recording_id: int, min_interval_s: float = 0.5) -> None:
-        self.recording_id = recording_id
+    def __init__(self, job: AnalysisJob, min_interval_s: float = 0.5) -> None:
+        self.job = job
         self.min_interval_s = min_interval_s
         self._last = 0.0
         self._lock = threading.Lock()
@@ -44,10 +54,12 @@ class ProgressWriter:
                 return
             self._last = now
         with session_scope() as s:
-            analyses.set_progress(
-                s, recording_id=self.recording_id, status=status, stage=stage, fraction=fraction
+            still = analyses.set_progress(
+                s, job=self.job, status=status, stage=stage, fraction=fraction
             )
             s.commit()
+        if not still:
+            raise RecordingGoneError(self.job.recording_id)
 
     def pipeline_callback(self) -> Callable[[str, float], None]:
         """The pipeline's ``progress(stage, fraction)`` mapped onto the row's overall progress."""
@@ -65,18 +77,19 @@ class ProgressWriter:
 
 def run_analysis(recording_id: int) -> str:
     """Analyse one recording end to end, then score it against the active reference; returns
-    its final status ("done", "failed", or "missing" when the row is gone)."""
+    its final status ("done", "failed", or "missing" when the row is gone or deleted, before
+    or while it runs)."""
     with session_scope() as s:
         rec = s.get(Recording, recording_id)
         if rec is None:
             log.warning("recording %s no longer exists", recording_id)
             return "missing"
-        if rec.status == Status.done.value:
+        if analyses.is_done(rec):
             return "done"
         job = analyses.start(s, recording=rec)
         s.commit()
     log.info("recording %s: start", recording_id)
-    writer = ProgressWriter(recording_id)
+    writer = ProgressWriter(job)
     try:
         analyze_file(
             job.video,
@@ -86,43 +99,62 @@ def run_analysis(recording_id: int) -> str:
             setup=job.setup,
             progress=writer.pipeline_callback(),
         )
+    except RecordingGoneError:
+        return _dropped(job)
     except PipelineError as exc:
         log.info("recording %s: failed (%s)", recording_id, exc.code)
-        _fail(recording_id, exc.code, exc.reason)
+        _fail(job, exc.code, exc.reason)
         return "failed"
+    except DB_OUTAGE_ERRORS:
+        raise  # the task retries with backoff (worker/tasks.py); the row is not failed
     except Exception:
         log.exception("recording %s: internal error", recording_id)
-        _fail(recording_id, "internal_error", "The analysis stopped on an internal error; retry.")
+        _fail(job, "internal_error", "The analysis stopped on an internal error; retry.")
         raise
     with session_scope() as s:
-        rec = s.get(Recording, recording_id)
-        if rec is None:
-            return "missing"
-        analyses.store(s, recording=rec, folder=job.out_dir)
+        if analyses.store_result(s, job=job, folder=job.out_dir) is None:
+            s.rollback()
+            return _dropped(job)
         s.commit()
-    writer("scoring", "scoring", STAGE_START["scoring"], force=True)
+    try:
+        writer("scoring", "scoring", STAGE_START["scoring"], force=True)
+    except RecordingGoneError:
+        return _dropped(job)
     with session_scope() as s:
-        rec = s.get(Recording, recording_id)
-        if rec is None:
-            return "missing"
-        active = scores.active_reference(s)
-        if active is not None:
+        rec = analyses.current(s, job=job)
+        active = scores.active_reference(s) if rec is not None else None
+        if rec is not None and active is not None:
             try:
                 scores.score(s, recording=rec, reference=active)
                 s.commit()
             except Exception:  # the analysis stands; the score can be redone from the page
                 s.rollback()
                 log.exception("recording %s: scoring failed", recording_id)
-        analyses.finish(s, recording=rec)
+            rec = analyses.current(s, job=job)  # locked again: still there?
+        if rec is None:
+            s.rollback()
+            return _dropped(job)
+        analyses.finish(s, recording=rec, job=job)
         s.commit()
     log.info("recording %s: done", recording_id)
     return "done"
 
 
-def _fail(recording_id: int, code: str, reason: str) -> None:
+def _fail(job: AnalysisJob, code: str, reason: str) -> None:
     with session_scope() as s:
-        analyses.fail(s, recording_id=recording_id, code=code, reason=reason)
+        analyses.fail(s, job=job, code=code, reason=reason)
         s.commit()
+
+
+def _dropped(job: AnalysisJob) -> str:
+    """The job's recording went away while it ran: nothing was stored. A soft-deleted one keeps
+    its files until it is purged; a purged one must not get an analysis folder back."""
+    log.info("recording %s: deleted while analysed; results dropped", job.recording_id)
+    with session_scope() as s:
+        purged = not analyses.exists(s, recording_id=job.recording_id)
+    if purged:
+        artifacts.remove_analysis(job.out_dir)
+    return "missing"
 
 
 def run_scoring(recording_id: int, reference_set_id: int) -> str:
@@ -179,17 +211,3 @@ def _build_progress(reference_set_id: int) -> Callable[[str, float], None]:
             s.commit()
 
     return progress
-
-
-def requeue_orphans() -> list[int]:
-    """Send again the analysis of every recording left in a running state; returns their ids."""
-    from app.services import jobs as queue
-
-    with session_scope() as s:
-        ids = analyses.mark_orphans_queued(s)
-        s.commit()
-    for rid in ids:
-        queue.send_analysis(rid)
-    if ids:
-        log.info("requeued %d interrupted recording(s)", len(ids))
-    return ids

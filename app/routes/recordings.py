@@ -1,4 +1,5 @@
-"""Upload into a visit (or the healthy set), processing status, the recording page, downloads."""
+"""Upload into a visit (or the healthy set), processing status, the recording page, downloads;
+deletion (soft, by any user) and the admin's page of deleted recordings (restore, purge)."""
 
 from __future__ import annotations
 
@@ -13,10 +14,19 @@ from sqlalchemy.orm import Session
 from starlette.requests import ClientDisconnect
 
 from app.config import Settings
-from app.deps import CsrfDep, CurrentUser, RecordingDep, SessionDep, SettingsDep, VisitDep
+from app.deps import (
+    AdminUser,
+    CsrfDep,
+    CurrentUser,
+    Id,
+    RecordingDep,
+    SessionDep,
+    SettingsDep,
+    VisitDep,
+)
 from app.models import HealthySubject, Recording, Status, User, Visit
 from app.services import audit, jobs, recordings, results
-from app.services.recordings import UploadError
+from app.services.recordings import DeletionError, UploadError
 from app.storage import media_path
 from app.templating import flash, render
 from worker.pipeline.artifacts import ANGLES_CSV, SUMMARY_JSON
@@ -40,8 +50,14 @@ async def receive_upload(
     visit: Visit | None = None,
     healthy: HealthySubject | None = None,
 ) -> Response:
-    """Stream the request body (the raw file) to storage; JSON answer for the page's XHR."""
+    """Stream the request body (the raw file) to storage; JSON answer for the page's XHR.
+
+    No database connection is held while the body streams: the login and the visit were
+    checked on ``session`` by the dependencies, which is committed and closed (its connection
+    back to the pool) first; storing the row opens a new short transaction on it afterwards.
+    """
     qp = request.query_params
+    await run_in_threadpool(_release_connection, session)
     try:
         meta = recordings.parse_meta(
             hand=qp.get("hand", ""),
@@ -71,16 +87,27 @@ async def receive_upload(
         if exc.existing_id:
             body["existing_url"] = f"/recordings/{exc.existing_id}"
         return JSONResponse(body, status_code=exc.status)
-    await run_in_threadpool(_commit_and_enqueue, session, user, rec)
+    sent = await run_in_threadpool(_commit_and_enqueue, session, user, rec)
     log.info("recording %s uploaded (%d bytes)", rec.id, rec.size_bytes or 0)
-    return JSONResponse({"ok": True, "id": rec.id, "url": f"/recordings/{rec.id}"}, status_code=201)
+    body = {"ok": True, "id": rec.id, "url": f"/recordings/{rec.id}", "queued": sent}
+    if not sent:
+        body["message"] = "Stored; the analysis starts when the job queue is back."
+    return JSONResponse(body, status_code=201)
 
 
-def _commit_and_enqueue(session: Session, user: User, rec: Recording) -> None:
+def _release_connection(session: Session) -> None:
+    session.commit()  # whatever the dependencies wrote (nothing half-done is left to a route)
+    session.close()  # loaded rows stay readable, detached
+
+
+def _commit_and_enqueue(session: Session, user: User, rec: Recording) -> bool:
+    """Commit the row, then send its job; False when the broker is down (the row is kept and
+    the workers' sweeper sends it when the broker is back)."""
     audit.record(session, user=user, action="upload", object_type="recording", object_id=rec.id)
     session.commit()  # the row exists before the job does
-    jobs.enqueue_analysis(session, recording=rec)
+    sent = jobs.enqueue_analysis(session, recording=rec) is not None
     session.commit()
+    return sent
 
 
 @router.post("/visits/{visit_id}/recordings")
@@ -123,13 +150,64 @@ def recording_delete(
     request: Request, session: SessionDep, settings: SettingsDep, user: CurrentUser,
     rec: RecordingDep,
 ) -> Response:  # fmt: skip
-    rid = rec.id  # read before the row is deleted
     back = f"/visits/{rec.visit_id}" if rec.visit_id else f"/admin/healthy/{rec.healthy_subject_id}"
-    recordings.delete_recording(session, recording=rec, settings=settings)
-    audit.record(session, user=user, action="delete", object_type="recording", object_id=rid)
+    recordings.delete_recording(session, recording=rec, user=user)
     session.commit()
-    flash(request, f"Recording #{rid} deleted.")
+    days = settings.deleted_retention_days
+    flash(request, f"Recording #{rec.id} deleted. An admin can restore it for {days} days.")
     return RedirectResponse(back, status_code=303)
+
+
+DELETED_PAGE = "/admin/recordings/deleted"
+
+
+@router.get(DELETED_PAGE)
+def deleted_list(
+    request: Request, session: SessionDep, settings: SettingsDep, admin: AdminUser
+) -> Response:
+    rows = recordings.deleted_recordings(session, settings=settings)
+    ctx = {"rows": rows, "retention_days": settings.deleted_retention_days}
+    return render(request, "admin_deleted.html", ctx)
+
+
+def _deleted_or_404(session: Session, recording_id: int) -> Recording:
+    rec = recordings.get_deleted(session, recording_id=recording_id)
+    if rec is None:
+        raise HTTPException(404, "No such deleted recording.")
+    return rec
+
+
+@router.post("/admin/recordings/{recording_id}/restore")
+def deleted_restore(
+    request: Request, session: SessionDep, admin: AdminUser, recording_id: Id
+) -> Response:
+    rec = _deleted_or_404(session, recording_id)
+    try:
+        recordings.restore_recording(session, recording=rec, user=admin)
+    except DeletionError as exc:
+        session.rollback()
+        flash(request, str(exc), "error")
+        return RedirectResponse(DELETED_PAGE, status_code=303)
+    session.commit()
+    flash(request, f"Recording #{recording_id} restored.")
+    return RedirectResponse(f"/recordings/{recording_id}", status_code=303)
+
+
+@router.post("/admin/recordings/{recording_id}/purge")
+def deleted_purge(
+    request: Request, session: SessionDep, settings: SettingsDep, admin: AdminUser,
+    recording_id: Id,
+) -> Response:  # fmt: skip
+    rec = _deleted_or_404(session, recording_id)
+    try:
+        recordings.purge_recording(session, recording=rec, user=admin, settings=settings)
+    except DeletionError as exc:
+        session.rollback()
+        flash(request, str(exc), "error")
+        return RedirectResponse(DELETED_PAGE, status_code=303)
+    session.commit()
+    flash(request, f"Recording #{recording_id} purged: its video and results are gone.")
+    return RedirectResponse(DELETED_PAGE, status_code=303)
 
 
 def _artifact(rec: Recording, settings: Settings, rel: str) -> Path:

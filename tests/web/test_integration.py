@@ -127,10 +127,11 @@ def test_embedded_default_serve(tmp_path: Path, blank_clip: Path) -> None:
         password = None
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and password is None:
-            m = re.search(rb"one-time password: (\S+)", (tmp_path / "serve.log").read_bytes())
-            password = m.group(1).decode() if m else None
+            m = re.search(rb"password is in\s+(\S+)", (tmp_path / "serve.log").read_bytes())
+            password = Path(m.group(1).decode()).read_text().strip() if m else None
             time.sleep(0.3)
         assert password, (tmp_path / "serve.log").read_text()
+        assert password not in (tmp_path / "serve.log").read_text()  # a 0600 file, not the log
         with httpx.Client(base_url=base, timeout=30) as c:
             for _ in range(100):
                 try:
@@ -147,6 +148,11 @@ def test_embedded_default_serve(tmp_path: Path, blank_clip: Path) -> None:
                 "/login",
                 data={"email": "admin@localhost", "password": password, "csrf_token": token},
             )
+            assert r.headers["location"] == "/account/password"  # one-time: changed first
+            token = re.search(r'csrf-token" content="([^"]+)"', c.get(r.headers["location"]).text)
+            new = "embedded first admin 2026"
+            r = c.post("/account/password", data={"current_password": password, "new_password":
+                       new, "confirm_password": new, "csrf_token": token.group(1)})  # fmt: skip
             assert r.status_code == 303
             token = re.search(r'csrf-token" content="([^"]+)"', c.get("/patients").text).group(1)
             r = c.post("/patients", data={"code": "EMB-1", "csrf_token": token})
