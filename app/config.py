@@ -31,13 +31,28 @@ class Settings(BaseSettings):
     sam3d_body_mhr_path: Path | None = None
     sam3d_body_detector_path: Path | None = None
     gpu_device: str = "cuda"
+    # GPU calibration backends, each run in its own environment (README "GPU backends").
+    segman_python: Path | None = None  # that environment's interpreter
+    segman_repo: Path | None = None
+    segman_config: Path | None = None
+    segman_checkpoint: Path | None = None
+    sam3d_objects_python: Path | None = None
+    sam3d_objects_repo: Path | None = None
+    sam3d_objects_config: Path | None = None  # checkpoints/<tag>/pipeline.yaml
     var_dir: Path = Path("var")
 
     # Web
     environment: Literal["development", "test", "production"] = "development"
-    secret_key: str = DEFAULT_SECRET
-    session_max_age_s: int = 12 * 3600
-    cookie_secure: bool = False
+    # empty in development: a random key made once per install in var_dir (app.security)
+    secret_key: str = ""
+    session_max_age_s: int = 12 * 3600  # a login's absolute lifetime
+    session_idle_s: int = 8 * 3600  # a login unused this long ends
+    cookie_secure: bool = False  # forced on in production
+    trusted_origins: str = ""  # comma-separated extra origins a POST may come from (a proxy's)
+    login_window_s: int = 15 * 60  # failed logins counted over this window ...
+    login_max_failures_account: int = 5  # ... per e-mail address
+    login_max_failures_address: int = 20  # ... per client address
+    password_hash_concurrency: int = 2  # argon2 hashes at once per process (64 MiB each)
     max_upload_mb: int = 1024
     password_time_cost: int = 3  # argon2id parameters (argon2-cffi's defaults)
     password_memory_kib: int = 65536
@@ -46,7 +61,11 @@ class Settings(BaseSettings):
     # Storage: empty = derived from var_dir
     database_url: str = ""
     media_dir: Path | None = None
+    deleted_retention_days: int = 30  # a deleted recording can be purged (files too) after this
     sql_echo: bool = False
+    db_pool_size: int = 5  # connections per process to a server database (+ db_max_overflow)
+    db_max_overflow: int = 10
+    db_pool_timeout_s: float = 30.0  # a request waiting longer for a connection fails
 
     # Jobs: empty broker = kombu's "filesystem" transport under var_dir/broker
     broker_url: str = ""
@@ -55,15 +74,21 @@ class Settings(BaseSettings):
     broker_restore_interval_s: int = 10  # how often workers look for such jobs
     queue_prefix: str = ""  # tests use a prefix so they never share queues with a dev stack
     start_worker: bool = True  # `bbt serve` also starts one worker process
+    sweep_interval_s: float = 15.0  # each worker re-sends unsent and lost jobs this often
+    worker_lost_after_s: float = 30.0  # a running job whose lease is older lost its worker
 
     @model_validator(mode="after")
     def _refuse_default_secret(self) -> Settings:
-        if self.environment != "development" and self.secret_key == DEFAULT_SECRET:
+        if self.secret_key == DEFAULT_SECRET:  # public: never a key, even in development
+            self.secret_key = ""
+        if self.environment != "development" and not self.secret_key:
             raise ValueError(
                 "BBT_SECRET_KEY must be set outside development (BBT_ENVIRONMENT="
                 f"{self.environment}); generate one with: python -c "
                 "'import secrets; print(secrets.token_urlsafe(32))'"
             )
+        if self.environment == "production" and len(self.secret_key) < 32:
+            raise ValueError("BBT_SECRET_KEY must have at least 32 characters in production.")
         return self
 
     # ---- derived values ----------------------------------------------------------------------
@@ -73,6 +98,11 @@ class Settings(BaseSettings):
         if self.database_url:
             return self.database_url
         return f"sqlite:///{(self.var_dir / 'bbt.sqlite3').resolve()}"
+
+    @property
+    def secure_cookies(self) -> bool:
+        """Secure cookies (and HSTS): when asked for, and always in production."""
+        return self.cookie_secure or self.environment == "production"
 
     @property
     def media_root(self) -> Path:

@@ -21,9 +21,19 @@ from sqlalchemy import (
     String,
     Text,
     UniqueConstraint,
+    event,
     func,
+    text,
 )
-from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+from sqlalchemy.orm import (
+    DeclarativeBase,
+    Mapped,
+    ORMExecuteState,
+    Session,
+    mapped_column,
+    relationship,
+    with_loader_criteria,
+)
 
 NAMING = {
     "ix": "ix_%(column_0_label)s",
@@ -83,10 +93,39 @@ class User(Base):
     is_active: Mapped[bool] = mapped_column(default=True)
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     last_login_at: Mapped[dt.datetime | None]
+    # a one-time password (first admin, made by an admin, reset): changed before anything else
+    must_change_password: Mapped[bool] = mapped_column(default=False)
+    password_changed_at: Mapped[dt.datetime | None]
 
     @property
     def is_admin(self) -> bool:
         return self.role == Role.admin.value
+
+
+class UserSession(Base):
+    """One login (app/services/sessions.py): the signed cookie carries a random token whose
+    SHA-256 is ``token_hash``; checked on every request, ended by logout, a password change,
+    disabling the account, the idle timeout or the absolute lifetime."""
+
+    __tablename__ = "user_sessions"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="CASCADE"), index=True)
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    last_seen_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    revoked_at: Mapped[dt.datetime | None]
+    address: Mapped[str | None] = mapped_column(String(64))
+    user: Mapped[User] = relationship()
+
+
+class LoginFailure(Base):
+    """A failed login, counted per e-mail and per client address (app/services/logins.py)."""
+
+    __tablename__ = "login_failures"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    email: Mapped[str] = mapped_column(String(254), index=True)
+    address: Mapped[str] = mapped_column(String(64), index=True)
+    at: Mapped[dt.datetime] = mapped_column(default=utcnow, index=True)
 
 
 class Patient(Base):
@@ -104,6 +143,7 @@ class Patient(Base):
     visits: Mapped[list[Visit]] = relationship(
         back_populates="patient", order_by="Visit.date", cascade="all, delete-orphan"
     )
+    __table_args__ = ({"sqlite_autoincrement": True},)  # ids name things: never reused
 
 
 class Visit(Base):
@@ -118,7 +158,10 @@ class Visit(Base):
     recordings: Mapped[list[Recording]] = relationship(
         back_populates="visit", order_by="Recording.id", cascade="all, delete-orphan"
     )
-    __table_args__ = (Index("ix_visits_patient_date", "patient_id", "date"),)
+    __table_args__ = (
+        Index("ix_visits_patient_date", "patient_id", "date"),
+        {"sqlite_autoincrement": True},  # ids name things: never reused
+    )
 
 
 class HealthySubject(Base):
@@ -137,7 +180,13 @@ class HealthySubject(Base):
 
 
 class Recording(Base):
-    """One video of one hand: either in a patient's visit or in the healthy set."""
+    """One video of one hand: either in a patient's visit or in the healthy set.
+
+    Ids are never reused (SQLite AUTOINCREMENT): an id names one upload, its video and its
+    ``analyses/<id>/`` folder for good. Deletion is soft: ``deleted_at`` hides the row from every
+    ORM query (see ``_hide_deleted_recordings``) until an admin purges it after the retention
+    period. At most one live recording holds a given video (``uq_recordings_live_video``).
+    """
 
     __tablename__ = "recordings"
     id: Mapped[int] = mapped_column(primary_key=True)
@@ -160,6 +209,7 @@ class Recording(Base):
     artifact_dir: Mapped[str | None] = mapped_column(String(500))
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     task_id: Mapped[str | None] = mapped_column(String(64))
+    heartbeat_at: Mapped[dt.datetime | None]  # the running task's lease, renewed by its worker
     synthetic: Mapped[bool] = mapped_column(default=False)
     uploaded_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
     camera_setup_id: Mapped[int | None] = mapped_column(
@@ -169,6 +219,9 @@ class Recording(Base):
     updated_at: Mapped[dt.datetime] = mapped_column(default=utcnow, onupdate=utcnow)
     started_at: Mapped[dt.datetime | None]
     finished_at: Mapped[dt.datetime | None]
+    analysed_sha256: Mapped[str | None] = mapped_column(String(64))  # the video "done" is for
+    deleted_at: Mapped[dt.datetime | None]
+    deleted_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
 
     visit: Mapped[Visit | None] = relationship(back_populates="recordings")
     healthy_subject: Mapped[HealthySubject | None] = relationship(back_populates="recordings")
@@ -186,11 +239,39 @@ class Recording(Base):
         CheckConstraint(
             "(visit_id IS NULL) <> (healthy_subject_id IS NULL)", name="visit_xor_healthy"
         ),
+        Index(
+            "uq_recordings_live_video",
+            "video_sha256",
+            unique=True,
+            sqlite_where=text("deleted_at IS NULL"),
+            postgresql_where=text("deleted_at IS NULL"),
+        ),
+        {"sqlite_autoincrement": True},
     )
 
     @property
     def finished(self) -> bool:
         return self.status in (Status.done.value, Status.failed.value)
+
+
+INCLUDE_DELETED = "include_deleted"  # execution option: also load soft-deleted recordings
+
+
+@event.listens_for(Session, "do_orm_execute")
+def _hide_deleted_recordings(state: ORMExecuteState) -> None:
+    """Soft-deleted recordings are left out of every ORM select (lookups by id, relationship
+    lists, reports, scoring, jobs) unless it has ``execution_options(include_deleted=True)``;
+    refreshing an already-loaded row's columns still works."""
+    if (
+        state.is_select
+        and not state.is_column_load
+        and not state.execution_options.get(INCLUDE_DELETED, False)
+    ):
+        state.statement = state.statement.options(
+            with_loader_criteria(
+                Recording, lambda cls: cls.deleted_at.is_(None), include_aliases=True
+            )
+        )
 
 
 class RecordingCalibration(Base):
@@ -305,14 +386,29 @@ class Score(Base):
 
 
 class AuditEvent(Base):
-    """Who did what to which object. ``detail`` holds ids and field names, never patient data."""
+    """Who did what to which object, from which address. ``detail`` is a short note (ids, a file
+    name, the e-mail a failed login tried); ``changes`` holds before/after values of edits and
+    deletes ({"before": {...}, "after": {...}}): the audit table is the one place for them,
+    server logs name ids only."""
 
     __tablename__ = "audit_events"
     id: Mapped[int] = mapped_column(primary_key=True)
     user_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
-    action: Mapped[str] = mapped_column(String(32))
+    action: Mapped[str] = mapped_column(String(32), index=True)
     object_type: Mapped[str] = mapped_column(String(32))
     object_id: Mapped[int | None]
     detail: Mapped[str | None] = mapped_column(String(500))
+    address: Mapped[str | None] = mapped_column(String(64))
+    changes: Mapped[dict[str, Any] | None]
     at: Mapped[dt.datetime] = mapped_column(default=utcnow, server_default=func.now(), index=True)
     user: Mapped[User | None] = relationship()
+    __table_args__ = (Index("ix_audit_events_object", "object_type", "object_id"),)
+
+
+class JobMarker(Base):
+    """A job that is queued and must not be queued twice (a reference's re-score fan-out, one
+    recording's re-score): added when sent, deleted when the job starts, ignored once old."""
+
+    __tablename__ = "job_markers"
+    key: Mapped[str] = mapped_column(String(100), primary_key=True)
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)

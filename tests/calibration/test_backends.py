@@ -1,22 +1,61 @@
-"""Optional SegMAN / SAM 3D Objects adapters: clear errors when absent, glue tested with fakes."""
+"""SegMAN / SAM 3D Objects adapters: clear errors when absent; the real out-of-process path
+run against fake upstream checkouts (``tests/fake_upstream``) that behave like upstream.
+
+Each adapter starts ``child.py`` with the interpreter it is given; here that is this venv's own
+Python, importing the fakes instead of mmseg / sam3d_objects.
+"""
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Iterator
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from worker.pipeline.calibration import calibrate_frames
+from worker.pipeline.calibration import CalibrationParams, calibrate_frames
+from worker.pipeline.calibration.backends import runner
 from worker.pipeline.calibration.backends.sam3d_objects import (
     Sam3dObjectsPointMap,
+    full_resolution,
     pytorch3d_to_opencv,
 )
 from worker.pipeline.calibration.backends.segman import SegmanSegmenter
-from worker.pipeline.calibration.masks import available_segmenters
-from worker.pipeline.calibration.pointmap import available_point_map_sources
+from worker.pipeline.calibration.masks import available_segmenters, register_segmenter
+from worker.pipeline.calibration.pointmap import (
+    available_point_map_sources,
+    register_point_map_source,
+)
 from worker.pipeline.errors import BackendUnavailableError, CalibrationError
+
+FAKES = Path(__file__).resolve().parents[1] / "fake_upstream"
+SEGMAN_REPO = FAKES / "SegMAN"
+SAM3DO_REPO = FAKES / "sam-3d-objects"
+PYTHON = sys.executable  # stands in for the model environment's interpreter
+
+
+@pytest.fixture(autouse=True)
+def _fresh_children(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
+    for name in ("FAKE_MMCV_VERSION", "FAKE_SEGMAN_CLASSES", "FAKE_POINTMAP", "FAKE_PITCH_DEG",
+                 "CUDA_VISIBLE_DEVICES"):  # fmt: skip
+        monkeypatch.delenv(name, raising=False)
+    runner.close_all()
+    yield
+    runner.close_all()
+
+
+@pytest.fixture
+def segman_files(tmp_path: Path) -> tuple[Path, Path]:
+    cfg, ckpt = tmp_path / "segman_bbt.py", tmp_path / "segman_bbt.pth"
+    cfg.write_text("")
+    ckpt.write_bytes(b"")
+    return cfg, ckpt
+
+
+def segman(files: tuple[Path, Path], **kwargs: object) -> SegmanSegmenter:
+    options: dict[str, object] = {"python": PYTHON, "repo_path": SEGMAN_REPO} | kwargs
+    return SegmanSegmenter(*files, **options)  # type: ignore[arg-type]
 
 
 def test_registry_names() -> None:
@@ -24,51 +63,112 @@ def test_registry_names() -> None:
     assert {"box_geometry", "sam3d_objects"} <= set(available_point_map_sources())
 
 
-def test_segman_without_weights_or_package(tmp_path: Path) -> None:
+# ---- SegMAN ----------------------------------------------------------------------------------
+
+
+def test_segman_without_weights_or_environment(
+    tmp_path: Path, segman_files: tuple[Path, Path]
+) -> None:
     with pytest.raises(BackendUnavailableError, match=r"checkpoint|config"):
         SegmanSegmenter(config_path=None, checkpoint_path=None)
-    cfg, ckpt = tmp_path / "segman.py", tmp_path / "segman.pth"
-    cfg.write_text("")
-    ckpt.write_bytes(b"")
-    with pytest.raises(BackendUnavailableError, match="mmsegmentation"):
-        SegmanSegmenter(config_path=cfg, checkpoint_path=ckpt)  # mmseg is not installed here
+    with pytest.raises(BackendUnavailableError, match="BBT_SEGMAN_PYTHON") as info:
+        SegmanSegmenter(*segman_files)
+    assert "Python 3.10" in info.value.reason
+    with pytest.raises(BackendUnavailableError, match="interpreter was not found"):
+        SegmanSegmenter(*segman_files, python=tmp_path / "envs" / "segman" / "bin" / "python")
+    with pytest.raises(BackendUnavailableError, match="CUDA GPU only"):
+        segman(segman_files, device="cpu")
 
 
-def test_segman_glue_with_a_fake_api(tmp_path: Path) -> None:
-    cfg, ckpt = tmp_path / "segman.py", tmp_path / "segman.pth"
-    cfg.write_text("")
-    ckpt.write_bytes(b"")
-    calls: dict[str, object] = {}
+def test_segman_import_error_is_clear(segman_files: tuple[Path, Path], tmp_path: Path) -> None:
+    # An environment without SegMAN's mmseg (here: a checkout with no segmentation/ package).
+    with pytest.raises(BackendUnavailableError, match="mmseg could not be imported"):
+        segman(segman_files, repo_path=tmp_path)
 
-    def init_segmentor(config: str, checkpoint: str, device: str) -> str:
-        calls["init"] = (config, checkpoint, device)
-        return "model"
 
-    def inference_segmentor(model: str, img: np.ndarray) -> list[np.ndarray]:
-        calls["bgr_first_pixel"] = tuple(img[0, 0])
-        out = np.zeros(img.shape[:2], np.int64)
-        out[2:4] = 1
-        out[4:6] = 2
-        return [out]
+def test_segman_wrong_mmcv_is_caught_like_an_import_error(
+    monkeypatch: pytest.MonkeyPatch, segman_files: tuple[Path, Path]
+) -> None:
+    monkeypatch.setenv("FAKE_MMCV_VERSION", "2.1.0")  # mmseg 0.30 asserts mmcv < 1.8.0
+    with pytest.raises(BackendUnavailableError) as info:
+        segman(segman_files)
+    assert "refused the installed mmcv" in info.value.reason
+    assert "MMCV==2.1.0 is used but incompatible" in info.value.reason
+    assert "< 1.8.0" in info.value.reason
 
-    api = SimpleNamespace(init_segmentor=init_segmentor, inference_segmentor=inference_segmentor)
-    seg = SegmanSegmenter(cfg, ckpt, device="cpu", api=api)
-    rgb = np.zeros((8, 8, 3), np.uint8)
-    rgb[0, 0] = (10, 20, 30)
+
+def test_segman_glue_out_of_process(segman_files: tuple[Path, Path]) -> None:
+    seg = segman(segman_files)
+    assert seg.info["mmseg"] == "0.30.0" and seg.info["mmcv"] == "1.7.2"
+    assert seg.info["device"] == "cuda:0" and seg.info["cuda_visible_devices"] is None
+    rgb = np.zeros((6, 8, 3), np.uint8)
+    rgb[2:4, :, 2] = 255  # blue in RGB: mmseg must get it as BGR channel 0
+    rgb[4:6, :, 1] = 255  # green
+    rgb[0:2, :, 0] = 255  # red: BGR channel 2, background for the fake
     mask = seg.segment(rgb)
-    assert calls["init"] == (str(cfg), str(ckpt), "cpu")
-    assert calls["bgr_first_pixel"] == (30, 20, 10)  # mmseg is fed BGR
-    assert mask.dtype == np.uint8 and set(np.unique(mask)) == {0, 1, 2}
+    assert mask.dtype == np.uint8 and mask.shape == (6, 8)
+    np.testing.assert_array_equal(mask[:, 0], [0, 0, 1, 1, 2, 2])
+    # One process per configuration, reused by the next calibration.
+    assert segman(segman_files)._process is seg._process
 
-    bad = SimpleNamespace(init_segmentor=init_segmentor,
-                          inference_segmentor=lambda m, i: [np.full(i.shape[:2], 7)])  # fmt: skip
+
+def test_segman_gets_the_configured_gpu_as_its_only_one(
+    segman_files: tuple[Path, Path],
+) -> None:
+    seg = segman(segman_files, device="cuda:1")
+    assert seg.info["device"] == "cuda:0" and seg.info["cuda_visible_devices"] == "1"
+
+
+def test_segman_bad_output_and_crash(
+    monkeypatch: pytest.MonkeyPatch, segman_files: tuple[Path, Path]
+) -> None:
+    rgb = np.zeros((4, 4, 3), np.uint8)
+    monkeypatch.setenv("FAKE_SEGMAN_CLASSES", "7")
     with pytest.raises(BackendUnavailableError, match="class ids"):
-        SegmanSegmenter(cfg, ckpt, api=bad).segment(rgb)
+        segman(segman_files).segment(rgb)
+    runner.close_all()
+    monkeypatch.delenv("FAKE_SEGMAN_CLASSES")
+    seg = segman(segman_files)
+    rgb[0, 0] = (3, 2, 1)  # the fake's trigger, (1, 2, 3) once flipped to BGR
+    with pytest.raises(BackendUnavailableError, match="illegal memory access"):
+        seg.segment(rgb)
+    assert seg.segment(np.zeros((4, 4, 3), np.uint8)).shape == (4, 4)  # still serving
+    with pytest.raises(ValueError, match="rgb must be"):
+        seg.segment(np.zeros((4, 4), np.uint8))
 
 
-def test_sam3d_without_config() -> None:
+# ---- SAM 3D Objects ------------------------------------------------------------------------
+
+
+@pytest.fixture
+def pipeline_yaml(tmp_path: Path) -> Path:
+    path = tmp_path / "checkpoints" / "hf" / "pipeline.yaml"
+    path.parent.mkdir(parents=True)
+    path.write_text("")
+    return path
+
+
+def sam3d(config: Path, **kwargs: object) -> Sam3dObjectsPointMap:
+    options: dict[str, object] = {"repo_path": SAM3DO_REPO, "python": PYTHON} | kwargs
+    return Sam3dObjectsPointMap(config, **options)  # type: ignore[arg-type]
+
+
+def test_sam3d_without_config_checkout_or_environment(tmp_path: Path, pipeline_yaml: Path) -> None:
     with pytest.raises(BackendUnavailableError, match="pipeline config"):
         Sam3dObjectsPointMap(config_path=None)
+    with pytest.raises(BackendUnavailableError, match="checkout was not found"):
+        Sam3dObjectsPointMap(pipeline_yaml, repo_path=tmp_path)
+    with pytest.raises(BackendUnavailableError, match="BBT_SAM3D_OBJECTS_PYTHON"):
+        Sam3dObjectsPointMap(pipeline_yaml, repo_path=SAM3DO_REPO)
+
+
+def test_sam3d_import_outside_conda(monkeypatch: pytest.MonkeyPatch, pipeline_yaml: Path) -> None:
+    # notebook/inference.py reads os.environ["CONDA_PREFIX"] at import: a KeyError unguarded.
+    monkeypatch.delenv("CONDA_PREFIX", raising=False)
+    monkeypatch.setenv("CUDA_HOME", "/usr/local/cuda-12.1")
+    source = sam3d(pipeline_yaml)
+    assert source.info["cuda_home"] == "/usr/local/cuda-12.1"
+    assert source.info["conda_prefix"].endswith("(set by bbt)")
 
 
 def test_pytorch3d_axes_to_opencv() -> None:
@@ -76,47 +176,69 @@ def test_pytorch3d_axes_to_opencv() -> None:
     assert np.allclose(pytorch3d_to_opencv(np.array([1.0, 2.0, 3.0])), [-1.0, -2.0, 3.0])
 
 
-def test_sam3d_glue_with_a_fake_model() -> None:
-    """A fake SAM 3D Objects returning a front-face plane in PyTorch3D axes at pitch 25°."""
-    h, w, f, pitch = 40, 60, 60.0, 25.0
-    p = np.radians(pitch)
-    normal = np.array([0.0, -np.sin(p), np.cos(p)])  # OpenCV inward normal of the front face
-    u, v = np.meshgrid(np.arange(w) - w / 2, np.arange(h) - h / 2)
-    rays = np.stack([u / f, v / f, np.ones_like(u, float)], axis=-1)
-    opencv = rays / (rays @ normal)[..., None]
-    torch3d = opencv * [-1.0, -1.0, 1.0]
-    seen: dict[str, object] = {}
+def test_full_resolution_shapes() -> None:
+    chw = np.random.default_rng(0).normal(size=(3, 4, 6))
+    np.testing.assert_allclose(full_resolution(chw[None], (4, 6)), np.moveaxis(chw, 0, -1),
+                               rtol=1e-6)  # fmt: skip
+    assert full_resolution(np.zeros((270, 480, 3)), (1080, 1920)).shape == (1080, 1920, 3)
+    with pytest.raises(BackendUnavailableError, match="aspect ratio"):
+        full_resolution(np.zeros((3, 100, 100)), (1080, 1920))
+    with pytest.raises(BackendUnavailableError, match="not a point map"):
+        full_resolution(np.zeros((5, 5)), (5, 5))
 
-    def fake(image: np.ndarray, mask: np.ndarray, seed: int) -> dict[str, np.ndarray]:
-        seen["mask_pixels"] = int(mask.sum())
-        seen["seed"] = seed
-        return {"pointmap": np.moveaxis(torch3d, -1, 0)[None]}  # (1, 3, H, W) like a tensor
 
-    mask = np.zeros((h, w), np.uint8)
-    mask[10:30, 5:55] = 1
-    mask[5:10, 5:55] = 2
-    frames = [(0, np.zeros((h, w, 3), np.uint8))]
+HD = (1080, 1920)
 
-    class FakeSegmenter:
-        name = "fake"
+
+def hd_calibration(source_factory: object) -> float:
+    """Calibrate one HD frame with a fixed front-face mask and the given point-map source."""
+    h, w = HD
+    mask = np.zeros(HD, np.uint8)
+    mask[300:800, 400:1500] = 1
+    mask[200:300, 400:1500] = 2
+
+    class FixedSegmenter:
+        name = "fixed"
 
         def segment(self, rgb: np.ndarray) -> np.ndarray:
             return mask
 
-    from worker.pipeline.calibration import CalibrationParams
-    from worker.pipeline.calibration.masks import register_segmenter
-    from worker.pipeline.calibration.pointmap import register_point_map_source
+    register_segmenter("fixed_for_test", FixedSegmenter)
+    register_point_map_source("sam3d_for_test", source_factory)  # type: ignore[arg-type]
+    params = CalibrationParams(segmenter="fixed_for_test", point_map="sam3d_for_test")
+    cal = calibrate_frames([(0, np.zeros((h, w, 3), np.uint8))], "auto", params)
+    assert cal.pitch_deg is not None
+    return cal.pitch_deg
 
-    register_segmenter("fake_for_test", FakeSegmenter)
-    register_point_map_source("sam3d_fake_for_test", lambda: Sam3dObjectsPointMap(inference=fake))
-    params = CalibrationParams(segmenter="fake_for_test", point_map="sam3d_fake_for_test")
-    cal = calibrate_frames(frames, "auto", params)
-    assert cal.pitch_deg == pytest.approx(pitch, abs=1e-6)
-    assert seen == {"mask_pixels": int((mask > 0).sum()), "seed": 42}
 
-    missing = Sam3dObjectsPointMap(inference=lambda *a, **k: {"gs": None})
-    with pytest.raises(BackendUnavailableError, match="pointmap"):
-        missing.point_map(frames[0][1], mask)
+def test_sam3d_hd_frame_full_resolution(
+    monkeypatch: pytest.MonkeyPatch, pipeline_yaml: Path
+) -> None:
+    """1920×1080: upstream's ``__call__`` would downsample to 480×270 (and, in the fake, fail
+    like the ≥ 32 GB generation); the adapter's ``compute_pointmap`` call gets (3, 1080, 1920)."""
+    monkeypatch.setenv("FAKE_PITCH_DEG", "25")
+    source = sam3d(pipeline_yaml)
+    pm = source.point_map(np.zeros((*HD, 3), np.uint8), np.ones(HD, np.uint8))
+    assert pm.points.shape == (*HD, 3)
+    assert pm.details["point_map_returned_shape"] == [3, *HD]
+    assert hd_calibration(lambda: source) == pytest.approx(25.0, abs=1e-3)  # float32 map
+
+
+def test_sam3d_downsampled_map_is_upsampled(
+    monkeypatch: pytest.MonkeyPatch, pipeline_yaml: Path
+) -> None:
+    monkeypatch.setenv("FAKE_PITCH_DEG", "18")
+    monkeypatch.setenv("FAKE_POINTMAP", "downsampled")  # upstream's _down_sample_img: ×0.25
+    source = sam3d(pipeline_yaml)
+    pm = source.point_map(np.zeros((*HD, 3), np.uint8), np.ones(HD, np.uint8))
+    assert pm.details["point_map_returned_shape"] == [3, 270, 480]
+    assert pm.points.shape == (*HD, 3)
+    assert hd_calibration(lambda: source) == pytest.approx(18.0, abs=1e-3)
+
+
+def test_sam3d_rejects_mismatched_mask(pipeline_yaml: Path) -> None:
+    with pytest.raises(ValueError, match="expected"):
+        sam3d(pipeline_yaml).point_map(np.zeros((4, 4, 3), np.uint8), np.zeros((5, 4)))
 
 
 def test_unknown_method() -> None:

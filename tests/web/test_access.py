@@ -7,6 +7,7 @@ line here fails ``test_every_route_is_in_the_matrix``.
 
 from __future__ import annotations
 
+import datetime as dt
 import re
 from dataclasses import dataclass, field
 from typing import Any
@@ -15,9 +16,10 @@ import pytest
 
 from app.routes import admin, auth, calibration, health, patients, recordings, reports
 
-from .conftest import csrf
+from .conftest import PASSWORD, csrf
 
 PUBLIC, LOGIN, ADMIN = "public", "login", "admin"
+NEW_PASSWORD = "a brand new passphrase"
 NOT_A_VIDEO = b"this is not a video"
 
 
@@ -27,7 +29,8 @@ class Case:
 
     ``shows`` is text of the rendered page, or (for a 303) a regular expression the redirect's
     target must match; both are formatted with the world's values. ``data`` is the form sent
-    (the CSRF token is added), ``body`` a raw upload, ``values`` path values over the world's.
+    (the CSRF token is added), ``body`` a raw upload, ``values`` path values over the world's
+    (themselves formatted with the world's values).
     """
 
     method: str
@@ -47,6 +50,10 @@ MATRIX = [
          data={"email": "nobody@clinic.test", "password": "not-the-password"}),
     Case("GET", "/", LOGIN, 303, "/patients"),
     Case("POST", "/logout", LOGIN, 303, "/login"),
+    Case("GET", "/account/password", LOGIN, 200, "Change password"),
+    Case("POST", "/account/password", LOGIN, 303, "/patients",
+         data={"current_password": PASSWORD, "new_password": NEW_PASSWORD,
+               "confirm_password": NEW_PASSWORD}),
     Case("GET", "/patients", LOGIN, 200, "{patient_code}"),
     Case("GET", "/patients/new", LOGIN, 200, "New patient"),
     Case("POST", "/patients", LOGIN, 303, r"/patients/\d+", data={"code": "NEW-01"}),
@@ -65,6 +72,11 @@ MATRIX = [
     Case("GET", "/api/recordings/{recording_id}/status", LOGIN, 200, '"status":"failed"'),
     Case("POST", "/recordings/{recording_id}/retry", LOGIN, 303, "/recordings/{recording_id}"),
     Case("POST", "/recordings/{recording_id}/delete", LOGIN, 303, "/visits/{visit_id}"),
+    Case("GET", "/admin/recordings/deleted", ADMIN, 200, "Deleted recordings"),
+    Case("POST", "/admin/recordings/{recording_id}/restore", ADMIN, 303, "/recordings/{deleted_id}",
+         values={"recording_id": "{deleted_id}"}),
+    Case("POST", "/admin/recordings/{recording_id}/purge", ADMIN, 303, "/admin/recordings/deleted",
+         values={"recording_id": "{deleted_id}"}),
     Case("GET", "/recordings/{recording_id}/files/{name}", LOGIN, 200, "time_s",
          values={"name": "angles.csv"}),
     Case("GET", "/recordings/{recording_id}/overlays/{name}", LOGIN, 200, "overlay",
@@ -81,6 +93,9 @@ MATRIX = [
          data={"email": "new@clinic.test"}),
     Case("POST", "/admin/users/{user_id}/active", ADMIN, 303, "/admin/users",
          data={"active": "0"}),
+    Case("POST", "/admin/users/{user_id}/role", ADMIN, 303, "/admin/users",
+         data={"role": "admin"}),
+    Case("POST", "/admin/users/{user_id}/password", ADMIN, 200, "One-time password"),
     Case("GET", "/admin/audit", ADMIN, 200, "Audit log"),
     Case("GET", "/admin/healthy", ADMIN, 200, "{subject_code}"),
     Case("POST", "/admin/healthy", ADMIN, 303, r"/admin/healthy/\d+", data={"code": "HS-NEW"}),
@@ -118,6 +133,8 @@ def world(factory: Any, db: Any) -> dict[str, Any]:
     patient = factory("patient")
     visit = factory("visit", patient=patient)
     rec = factory("recording", visit=visit, status="failed", error_reason="x")
+    long_ago = dt.datetime.now(dt.UTC) - dt.timedelta(days=400)  # past any retention period
+    deleted = factory("recording", visit=visit, status="done", deleted_at=long_ago)
     folder = analysis_dir(rec.id)
     (folder / "overlays").mkdir(parents=True)
     (folder / artifacts.ANGLES_CSV).write_text(",".join(artifacts.CSV_COLUMNS) + "\n")
@@ -141,6 +158,7 @@ def world(factory: Any, db: Any) -> dict[str, Any]:
         "reference_id": ref.id,
         "user_id": other.id,
         "setup_id": setup.id,
+        "deleted_id": deleted.id,
     }
 
 
@@ -161,7 +179,7 @@ def test_access(
     monkeypatch.setattr(jobs, "enqueue_rescore", lambda **k: None)
     monkeypatch.setattr(jobs, "enqueue_scoring", lambda **k: None)
     token = auth.login(role) if role != "anonymous" else csrf(client)
-    values = {**world, **case.values}
+    values = {**world, **{k: v.format(**world) for k, v in case.values.items()}}
     url = case.path.format(**values)
     headers = {"X-CSRF-Token": token}
     if case.method == "GET":

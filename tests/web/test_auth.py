@@ -1,4 +1,7 @@
-"""Log in/out, CSRF, disabled users, the first admin, `bbt create-user`, the audit log."""
+"""Log in/out, CSRF, disabled users, the first admin, `bbt create-user`, the audit log.
+
+Sessions, throttling, passwords and headers have their own files (test_sessions, test_throttle,
+test_passwords, test_hardening)."""
 
 from __future__ import annotations
 
@@ -87,7 +90,8 @@ def test_first_start_admin(db: Any) -> None:
     db.commit()
     assert password
     assert ensure_first_admin(db) is None
-    assert authenticate(db, email="admin@localhost", password=password) is not None
+    admin = authenticate(db, email="admin@localhost", password=password)
+    assert admin is not None and admin.must_change_password
 
 
 def test_create_user_command(web_env: dict[str, str], db: Any, capsys: Any) -> None:
@@ -97,7 +101,7 @@ def test_create_user_command(web_env: dict[str, str], db: Any, capsys: Any) -> N
     out = capsys.readouterr().out
     assert "one-time password:" in out
     user = db.scalar(select(User).where(User.email == "cli@clinic.test"))
-    assert user is not None and user.is_admin
+    assert user is not None and user.is_admin and user.must_change_password
     assert main(["create-user", "cli@clinic.test"]) == 2  # already exists
 
 

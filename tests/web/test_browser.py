@@ -109,9 +109,15 @@ def test_therapist_flow(
 def test_demo_dashboard_screenshots(
     db: Any, auth: Any, live_server: str, page: Any, artifacts_dir: Path
 ) -> None:
-    """The synthetic clinic's report and reference pages render their Plotly figures."""
+    """The synthetic clinic's report and reference pages render their Plotly figures (the
+    WebGL ones too) under the Content-Security-Policy, with no violation reported."""
     from app.models import Patient, ReferenceSet
     from app.services.demo import load_demo
+
+    violations: list[str] = []
+    page.on(
+        "console", lambda m: violations.append(m.text) if "Content Security" in m.text else None
+    )
 
     load_demo(db, healthy_subjects=3, duration_s=12.0)
     patient = db.query(Patient).filter_by(code="SYN-P01").one()
@@ -126,7 +132,11 @@ def test_demo_dashboard_screenshots(
     for plot in ("score-plot", "blocks-plot", "umap-plot", "dist-plot"):
         page.wait_for_selector(f"#{plot}[data-rendered='1'] .main-svg", timeout=30_000)
     assert "SYNTHETIC" in page.inner_text("h1")
+    assert "WebGL is not supported" not in page.inner_text("#umap-plot")  # scattergl drew
+    assert page.locator("#umap-plot canvas").count() > 0
     page.screenshot(path=str(artifacts_dir / "web-report.png"), full_page=True)
     page.goto(f"{live_server}/admin/references/{ref.id}")
     page.wait_for_selector("#umap-plot[data-rendered='1'] .main-svg", timeout=30_000)
     page.screenshot(path=str(artifacts_dir / "web-reference.png"), full_page=True)
+    page.goto(f"{live_server}/admin/users")
+    assert violations == []

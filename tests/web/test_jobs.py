@@ -10,7 +10,6 @@ from typing import Any
 
 from app.models import Recording
 from tests.conftest import csrf
-from tests.web.conftest import purge_queues
 from worker import jobs
 
 
@@ -31,26 +30,16 @@ def test_failed_analysis_page_shows_reason_and_retry(
     assert client.get("/healthz").json()["db"]["ok"]
 
 
-def test_orphans_requeued_and_stale_offers_retry(
-    web_env: dict[str, str], db: Any, factory: Any, auth: Any, client: Any
-) -> None:
-    import redis
-
+def test_stale_job_offers_retry(db: Any, factory: Any, auth: Any, client: Any) -> None:
+    """Orphans are re-sent by the worker's sweeper (tests/web/test_outages.py); a job stuck
+    for an hour offers Retry, a fresh one does not."""
     from app.models import utcnow
 
-    purge_queues(web_env)
-    rec = factory("recording", status="pose", progress=0.4, video_path="videos/x.mp4")
-    assert jobs.requeue_orphans() == [rec.id]
-    db.expire_all()
-    assert db.get(Recording, rec.id).status == "queued"
-    queued = redis.Redis.from_url(web_env["BBT_BROKER_URL"]).llen(
-        f"{web_env['BBT_QUEUE_PREFIX']}default"
-    )
-    assert queued == 1  # the analysis was sent again
-    purge_queues(web_env)
+    fresh = factory("recording", status="pose", progress=0.4, video_path="videos/x.mp4")
+    fresh.heartbeat_at = utcnow()
     old = factory("recording", status="pose", progress=0.4)
     old.updated_at = utcnow() - dt.timedelta(hours=1)
     db.commit()
     auth.login()
     assert 'id="retry"' in client.get(f"/recordings/{old.id}").text
-    assert 'id="retry"' not in client.get(f"/recordings/{rec.id}").text
+    assert 'id="retry"' not in client.get(f"/recordings/{fresh.id}").text

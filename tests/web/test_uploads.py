@@ -158,18 +158,141 @@ def test_interrupted_upload_leaves_nothing(
     assert client.get("/patients").status_code == 200
 
 
-def test_delete_recording(
-    client: Any, db: Any, visit_url: tuple[str, str], blank_clip: Path
-) -> None:
+def test_delete_is_soft_and_an_admin_purges_after_retention(
+    client: Any, db: Any, auth: Any, visit_url: tuple[str, str], blank_clip: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:  # fmt: skip
     from app.config import get_settings
-    from app.models import AuditEvent
+    from app.models import INCLUDE_DELETED, AuditEvent
 
     url, token = visit_url
-    rid = _post(client, url, token, blank_clip.read_bytes()).json()["id"]
-    video = get_settings().media_root / db.get(Recording, rid).video_path
-    assert video.is_file()
+    data = blank_clip.read_bytes()
+    rid = _post(client, url, token, data).json()["id"]
+    media = get_settings().media_root
+    video = media / db.get(Recording, rid).video_path
+    folder, killed = media / "analyses" / str(rid), media / "analyses" / f"{rid}.tmp-1-2"
+    folder.mkdir(parents=True)
+    killed.mkdir()
     r = client.post(f"/recordings/{rid}/delete", data={"csrf_token": token})
     assert r.status_code == 303 and r.headers["location"].startswith("/visits/")
+    visit_page = client.get(r.headers["location"]).text
+    assert "restore it for 30 days" in visit_page and f"#{rid}<" not in visit_page
+    assert client.get(f"/recordings/{rid}").status_code == 404
     db.expire_all()
-    assert db.get(Recording, rid) is None and not video.exists()
-    assert db.scalar(select(AuditEvent).where(AuditEvent.action == "delete")) is not None
+    row = db.scalar(
+        select(Recording).where(Recording.id == rid).execution_options(**{INCLUDE_DELETED: True})
+    )
+    assert row.deleted_at is not None and video.is_file() and folder.is_dir()
+    event = db.scalar(select(AuditEvent).where(AuditEvent.action == "delete"))
+    assert event.changes["before"]["block_count"] == 31
+    assert client.get("/admin/recordings/deleted").status_code == 403  # therapists cannot purge
+    # the same file may be uploaded again once the first is deleted: its own file, its own id
+    again = _post(client, url, token, data)
+    assert again.status_code == 201 and again.json()["id"] > rid
+    token = auth.login("admin")
+    page = client.get("/admin/recordings/deleted").text
+    assert f'id="deleted-{rid}"' in page and f'id="purge-{rid}"' not in page
+    r = client.post(f"/admin/recordings/{rid}/purge", data={"csrf_token": token})
+    assert r.status_code == 303 and "can be purged from" in client.get(r.headers["location"]).text
+    monkeypatch.setattr(get_settings(), "deleted_retention_days", 0)
+    assert f'id="purge-{rid}"' in client.get("/admin/recordings/deleted").text
+    r = client.post(f"/admin/recordings/{rid}/purge", data={"csrf_token": token})
+    assert r.status_code == 303
+    db.expire_all()
+    gone = select(Recording).where(Recording.id == rid).execution_options(include_deleted=True)
+    assert db.scalar(gone) is None
+    assert not video.exists() and not folder.exists() and not killed.exists()
+    assert (media / db.get(Recording, again.json()["id"]).video_path).is_file()  # not shared
+    assert db.scalar(select(AuditEvent).where(AuditEvent.action == "purge")).object_id == rid
+    again_purged = client.post(f"/admin/recordings/{rid}/purge", data={"csrf_token": token})
+    assert again_purged.status_code == 404
+
+
+def test_admin_restores_a_deleted_recording(
+    client: Any, db: Any, auth: Any, visit_url: tuple[str, str], blank_clip: Path
+) -> None:
+    url, token = visit_url
+    rid = _post(client, url, token, blank_clip.read_bytes()).json()["id"]
+    client.post(f"/recordings/{rid}/delete", data={"csrf_token": token})
+    token = auth.login("admin")
+    r = client.post(f"/admin/recordings/{rid}/restore", data={"csrf_token": token})
+    assert r.status_code == 303 and r.headers["location"] == f"/recordings/{rid}"
+    assert client.get(f"/recordings/{rid}").status_code == 200
+
+
+def test_same_file_uploaded_four_times_at_once(
+    client: Any, db: Any, visit_url: tuple[str, str], blank_clip: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:  # fmt: skip
+    """Four uploads of one file at the same moment, all past the "already uploaded?" look-up
+    before any row exists: the database lets one in; the others get the usual 409."""
+    import threading
+
+    from app.config import get_settings
+    from app.services import recordings
+
+    url, token = visit_url
+    data = blank_clip.read_bytes()
+    barrier = threading.Barrier(4, timeout=30)
+    real_probe = recordings.probe_upload
+
+    def probe(stored: Any, *, settings: Any) -> dict[str, object]:
+        barrier.wait()
+        return real_probe(stored, settings=settings)
+
+    monkeypatch.setattr(recordings, "probe_upload", probe)
+    answers: list[Any] = []
+    threads = [
+        threading.Thread(target=lambda: answers.append(_post(client, url, token, data)))
+        for _ in range(4)
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    codes = sorted(a.status_code for a in answers)
+    assert codes == [201, 409, 409, 409], [a.text for a in answers]
+    rid = next(a.json()["id"] for a in answers if a.status_code == 201)
+    for a in answers:
+        if a.status_code == 409:
+            assert "already uploaded" in a.json()["error"]
+            assert a.json()["existing_url"] == f"/recordings/{rid}"
+    assert db.scalar(select(func.count(Recording.id))) == 1
+    videos = list((get_settings().media_root / "videos").iterdir())
+    assert videos == [get_settings().media_root / db.get(Recording, rid).video_path]
+    _nothing_half_written(db, get_settings().media_root)
+
+
+def test_raw_h264_stream_gets_a_measured_duration_and_the_limit(
+    client: Any, db: Any, visit_url: tuple[str, str], tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:  # fmt: skip
+    """No container, so no stated duration: it is measured (PostgreSQL refuses NaN in a JSON
+    column, and the length limit must hold); nothing is left behind when it is refused."""
+    import math
+    import shutil
+    import subprocess
+
+    from app.config import get_settings
+
+    ffmpeg = shutil.which("ffmpeg")
+    if ffmpeg is None:
+        pytest.skip("ffmpeg not installed")
+    from tests.clips import make_clip
+
+    clip = make_clip(tmp_path / "clip.mp4", duration_s=4.0, fps=22.0)
+    raw = tmp_path / "clip.h264"
+    subprocess.run([ffmpeg, "-loglevel", "error", "-y", "-i", str(clip), "-c", "copy",
+                    "-bsf:v", "h264_mp4toannexb", "-f", "h264", str(raw)], check=True)  # fmt: skip
+    url, token = visit_url
+    monkeypatch.setattr(get_settings(), "max_video_seconds", 2.0)
+    r = _post(client, url, token, raw.read_bytes(), filename="clip.h264")
+    assert r.status_code == 422 and "limit" in r.json()["error"]
+    assert not list((get_settings().media_root / "videos").glob("*"))
+    _nothing_half_written(db, get_settings().media_root)
+    monkeypatch.setattr(get_settings(), "max_video_seconds", 300.0)
+    r = _post(client, url, token, raw.read_bytes(), filename="clip.h264")
+    assert r.status_code == 201, r.text
+    media = db.get(Recording, r.json()["id"]).media
+    assert media["duration_measured"] and math.isfinite(media["duration_s"])
+    assert media["duration_s"] == pytest.approx(88 / media["fps"], abs=0.1)
