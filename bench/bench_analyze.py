@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 os.environ.setdefault("GLOG_minloglevel", "2")
 
 from tests.clips import make_clip  # noqa: E402
-from worker.pipeline import analysis, video  # noqa: E402
+from worker.pipeline import analysis, decode, video  # noqa: E402
 
 MEDIA = ROOT.parent / "shared" / "media" / "upper_body_thumbs_up_720p.mp4"
 MESSI = Path("/usr/share/doc/opencv-doc/examples/data/messi5.jpg")
@@ -36,7 +36,7 @@ def source_frames() -> list[np.ndarray]:
         info = video.probe(MEDIA)
         frames = [
             cv2.resize(f.rgb, (1920, 1080), interpolation=cv2.INTER_LINEAR)
-            for f in video.iter_frames(MEDIA, info, video.VideoParams(fps=30))
+            for f in decode.iter_frames(MEDIA, info, video.VideoParams(fps=30))
         ]
         return frames + frames[::-1]
     img = cv2.cvtColor(cv2.imread(str(MESSI)), cv2.COLOR_BGR2RGB)
@@ -67,7 +67,7 @@ def main() -> None:
     info = video.probe(clip)
     dur = info.duration_s
 
-    decode = timed(lambda: sum(1 for _ in video.iter_frames(clip, info)))
+    decode = timed(lambda: sum(1 for _ in decode.iter_frames(clip, info)))
     analysis.get_estimator("mediapipe")  # model creation is once per process: not timed
     seq_params = analysis.AnalysisParams(workers=1, backend_options=(("concurrent", False),))
     analysis.get_estimator("mediapipe", seq_params.backend_options)

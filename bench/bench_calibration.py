@@ -1,7 +1,7 @@
 """Calibration cost per recording vs the pose stage (target: calibration ≤ 10 % of pose time).
 
 Makes a 1080p clip from a rendered BBT scene (the patient's arm moving over the box), runs the
-automatic calibration on it (sampled frames: at most 30, decoded through video.iter_frames),
+automatic calibration on it (sampled frames: at most 30, decoded through decode.iter_frames),
 and times the pose backend on a sample of the same frames, scaled to the whole recording.
 
     .venv/bin/python bench/bench_calibration.py [--seconds 20] [--pose-frames 30] [--seed 5]
@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from worker.pipeline import video
+from worker.pipeline import decode, video
 from worker.pipeline.calibration import calibrate_video
 from worker.pipeline.calibration.scenes import SceneParams, paint_arm, render_scene
 from worker.pipeline.pose.base import create_estimator
@@ -57,7 +57,7 @@ def main() -> None:
         calib_s = time.perf_counter() - t0
 
         est = create_estimator(args.backend)
-        frames = [f.rgb for f in video.iter_frames(clip, info, stop_index=args.pose_frames)]
+        frames = [f.rgb for f in decode.iter_frames(clip, info, stop_index=args.pose_frames)]
         est.reset()
         est.estimate(frames[0], "right")  # warm-up
         t0 = time.perf_counter()

@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _write_overlay(source: Path, cal: Calibration, path: Path) -> Path:
-    from worker.pipeline import video
+    from worker.pipeline import decode, video
     from worker.pipeline.calibration import IMAGE_SUFFIXES, read_image
     from worker.pipeline.calibration.overlay import write_overlay
 
@@ -96,8 +96,8 @@ def _write_overlay(source: Path, cal: Calibration, path: Path) -> Path:
     else:
         info = video.probe(source, video.VideoParams(min_duration_s=0.0))
         k = int(cal.details.get("best_frame") or 0)
-        frame = next(video.iter_frames(source, info, start_index=k, stop_index=k + 1), None)
+        frame = next(decode.iter_frames(source, info, start_index=k, stop_index=k + 1), None)
         if frame is None:
-            frame = next(video.iter_frames(source, info, stop_index=1))
+            frame = next(decode.iter_frames(source, info, stop_index=1))
         rgb = frame.rgb
     return write_overlay(rgb, cal, path)

@@ -48,13 +48,13 @@ def _frame(path: Path | None) -> tuple[np.ndarray, str]:
         return np.full((720, 1280, 3), 128, np.uint8), "synthetic grey frame"
     if not path.is_file():
         raise FileNotFoundError(f"{path} does not exist")
-    from worker.pipeline import video
+    from worker.pipeline import decode, video
     from worker.pipeline.calibration import IMAGE_SUFFIXES, read_image
 
     if path.suffix.lower() in IMAGE_SUFFIXES:
         return read_image(path)[0][1], path.name
     info = video.probe(path, video.VideoParams(min_duration_s=0.0))
-    frame = next(video.iter_frames(path, info, stop_index=1))
+    frame = next(decode.iter_frames(path, info, stop_index=1))
     return frame.rgb, f"{path.name}, first frame"
 
 

@@ -15,7 +15,7 @@ import pytest
 
 from tests.clips import make_clip
 from tests.skeletons import camera_sequence, random_angles
-from worker.pipeline import analysis, artifacts, video
+from worker.pipeline import analysis, artifacts, decode, video
 from worker.pipeline.analyze_file import analyze_file
 from worker.pipeline.camera import Calibration
 from worker.pipeline.errors import VideoTooLongError, VideoTooShortError
@@ -61,10 +61,10 @@ def damaged(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return {"whole": whole, "cut": cut, "corrupt": d / "corrupt.mp4", "raw": raw}
 
 
-def _decode_all(path: Path) -> tuple[video.MediaInfo, list[video.Frame], video.DecodeReport]:
+def _decode_all(path: Path) -> tuple[video.MediaInfo, list[decode.Frame], decode.DecodeReport]:
     info = video.probe(path)
-    report = video.DecodeReport()
-    frames = list(video.iter_frames(path, info, report=report))
+    report = decode.DecodeReport()
+    frames = list(decode.iter_frames(path, info, report=report))
     return info, frames, report
 
 
@@ -91,7 +91,7 @@ def test_whole_file_decodes_without_warnings(damaged: dict[str, Path]) -> None:
     info, frames, report = _decode_all(damaged["whole"])
     assert len(frames) == 220 and report.complete and report.damaged == []
     assert report.frames == info.frame_count == 220
-    assert video.integrity_warnings(info, report) == []
+    assert decode.integrity_warnings(info, report) == []
 
 
 def test_truncated_file_says_where_it_ends(damaged: dict[str, Path]) -> None:
@@ -99,8 +99,8 @@ def test_truncated_file_says_where_it_ends(damaged: dict[str, Path]) -> None:
     assert info.duration_s == pytest.approx(10.0, abs=0.1)  # what the container states
     end = frames[-1].source_time_s + 1 / 22
     assert 3.0 < end < 8.0 and report.complete
-    [warning] = video.integrity_warnings(info, report)
-    assert warning.startswith(f"{video.ENDS_EARLY} at {end:.1f} s of 10.0 s")
+    [warning] = decode.integrity_warnings(info, report)
+    assert warning.startswith(f"{decode.ENDS_EARLY} at {end:.1f} s of 10.0 s")
     assert f"({report.frames} of 220 frames)" in warning
 
 
@@ -112,8 +112,8 @@ def test_corrupted_middle_is_reported_with_its_time_range(damaged: dict[str, Pat
     lo, hi = _overwritten_times(damaged["whole"], 0.45, 0.55)
     # the range starts at the damage and lasts until decoding recovers (the next keyframe)
     assert lo - 0.2 < start < hi and hi < stop < hi + 2.0
-    [warning] = video.integrity_warnings(info, report)
-    assert warning.startswith(f"{video.DAMAGED} at {start:.1f}–{stop:.1f} s")
+    [warning] = decode.integrity_warnings(info, report)
+    assert warning.startswith(f"{decode.DAMAGED} at {start:.1f}–{stop:.1f} s")
     assert f"({220 - report.frames} of 220 frames unreadable)" in warning
 
 
@@ -124,13 +124,13 @@ def test_raw_h264_stream_has_its_duration_measured(damaged: dict[str, Path]) -> 
     assert info.duration_measured and info.fps > 0
     assert info.duration_s == pytest.approx(220 / info.fps, abs=0.1)  # 220 frames, at its rate
     json.dumps(info.as_dict(), allow_nan=False)  # nothing NaN for a JSON column
-    report = video.DecodeReport()
-    frames = list(video.iter_frames(damaged["raw"], info, report=report))
+    report = decode.DecodeReport()
+    frames = list(decode.iter_frames(damaged["raw"], info, report=report))
     assert report.frames == 220
     assert abs(len(frames) - video.expected_frame_count(info, video.VideoParams())) <= 1
-    assert video.integrity_warnings(info, report) == []
+    assert decode.integrity_warnings(info, report) == []
     # one frame later in the stream: the raw stream cannot seek, so it is decoded up to there
-    [frame] = video.iter_frames(damaged["raw"], info, start_index=50, stop_index=51)
+    [frame] = decode.iter_frames(damaged["raw"], info, start_index=50, stop_index=51)
     assert frame.index == 50 and frame.source_time_s == pytest.approx(50 / 22, abs=0.5 / info.fps)
     # the length limit holds although the container states no duration
     with pytest.raises(VideoTooLongError, match="limit"):
@@ -187,18 +187,18 @@ def test_truncated_recording_finishes_with_a_warning(
     damaged: dict[str, Path], fixed_pose: analysis.AnalysisParams, tmp_path: Path
 ) -> None:
     summary = _analyse(damaged["cut"], tmp_path / "a", fixed_pose)
-    [warning] = [w for w in summary["warnings"] if w.startswith(video.ENDS_EARLY)]
+    [warning] = [w for w in summary["warnings"] if w.startswith(decode.ENDS_EARLY)]
     assert "of 10.0 s" in warning
     assert summary["decoding"]["complete"] and summary["decoding"]["frames"] < 220
     whole = _analyse(damaged["whole"], tmp_path / "b", fixed_pose)
-    assert not [w for w in whole["warnings"] if w.startswith((video.ENDS_EARLY, video.DAMAGED))]
+    assert not [w for w in whole["warnings"] if w.startswith((decode.ENDS_EARLY, decode.DAMAGED))]
 
 
 def test_corrupted_recording_finishes_with_the_damaged_range(
     damaged: dict[str, Path], fixed_pose: analysis.AnalysisParams, tmp_path: Path
 ) -> None:
     summary = _analyse(damaged["corrupt"], tmp_path / "a", fixed_pose)
-    [warning] = [w for w in summary["warnings"] if w.startswith(video.DAMAGED)]
+    [warning] = [w for w in summary["warnings"] if w.startswith(decode.DAMAGED)]
     [[start, stop]] = summary["decoding"]["damaged"]
     assert f"{start:.1f}–{stop:.1f} s" in warning
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from tests.clips import CODECS, make_clip, with_rotation
-from worker.pipeline import video
+from worker.pipeline import decode, video
 from worker.pipeline.errors import (
     NoFramesError,
     NotAVideoError,
@@ -31,7 +31,7 @@ def test_codecs_decode_and_resample_to_22_fps(tmp_path: Path, codec: str) -> Non
     assert info.codec == codec
     assert (info.width, info.height) == (320, 240)
     assert info.duration_s == pytest.approx(4.0, abs=0.1)
-    frames = list(video.iter_frames(path, info))
+    frames = list(decode.iter_frames(path, info))
     assert len(frames) == 88  # 4 s × 22 fps
     assert [f.index for f in frames] == list(range(88))
     np.testing.assert_allclose([f.time_s for f in frames], np.arange(88) / 22.0)
@@ -40,7 +40,7 @@ def test_codecs_decode_and_resample_to_22_fps(tmp_path: Path, codec: str) -> Non
 
 def test_resampling_picks_the_nearest_source_frame(clip: Path) -> None:
     info = video.probe(clip)
-    for f in video.iter_frames(clip, info):
+    for f in decode.iter_frames(clip, info):
         # 30 fps source: the picked frame is within half a source interval of the target.
         assert abs(f.source_time_s - f.time_s) <= 0.5 / 30 + 1e-6
 
@@ -51,7 +51,7 @@ def test_variable_frame_rate_is_resampled_by_timestamp(tmp_path: Path) -> None:
     times = np.cumsum(np.r_[0.0, rng.uniform(0.02, 0.05, 150)])
     path = make_clip(tmp_path / "vfr.mp4", times_s=times.tolist(), fps=30)
     info = video.probe(path)
-    frames = list(video.iter_frames(path, info))
+    frames = list(decode.iter_frames(path, info))
     expected = int(np.floor(times[-1] * 22)) + 1
     assert abs(len(frames) - expected) <= 1
     picked = np.array([f.source_time_s for f in frames])
@@ -68,7 +68,7 @@ def test_rotation_flag_is_honoured(
     rotated = with_rotation(clip, tmp_path / f"r{degrees}.mp4", degrees)
     info = video.probe(rotated)
     assert info.rotation_deg == degrees
-    rgb = next(video.iter_frames(rotated, info)).rgb
+    rgb = next(decode.iter_frames(rotated, info)).rgb
     h, w = rgb.shape[:2]
     assert (info.width, info.height) == (w, h) == ((240, 320) if degrees != 180 else (320, 240))
     ys, xs = np.nonzero((rgb[..., 0] > 200) & (rgb[..., 1] < 60))
@@ -83,18 +83,18 @@ def test_rotation_flag_is_honoured(
 
 def test_chunks_match_the_whole(clip: Path) -> None:
     info = video.probe(clip)
-    whole = [(f.index, f.source_time_s) for f in video.iter_frames(clip, info)]
+    whole = [(f.index, f.source_time_s) for f in decode.iter_frames(clip, info)]
     parts = [
         (f.index, f.source_time_s)
         for start, stop in ((0, 30), (30, 61), (61, None))
-        for f in video.iter_frames(clip, info, start_index=start, stop_index=stop)
+        for f in decode.iter_frames(clip, info, start_index=start, stop_index=stop)
     ]
     assert parts == whole
 
 
 def test_frames_are_streamed_not_loaded(clip: Path) -> None:
     info = video.probe(clip)
-    it = video.iter_frames(clip, info)
+    it = decode.iter_frames(clip, info)
     first = next(it)
     assert first.index == 0  # a generator: nothing past the first frame decoded yet
     it.close()
@@ -129,7 +129,7 @@ def test_truncated_file(clip: Path, tmp_path: Path) -> None:
     p.write_bytes(data[: len(data) // 3])
     with pytest.raises((NotAVideoError, UndecodableVideoError, NoFramesError)) as exc:
         info = video.probe(p)
-        list(video.iter_frames(p, info))
+        list(decode.iter_frames(p, info))
     assert exc.value.reason
 
 
@@ -176,9 +176,9 @@ def test_missing_file(tmp_path: Path) -> None:
 def test_max_side_shrinks_frames_by_the_reported_scale(clip: Path, tmp_path: Path) -> None:
     rotated = with_rotation(clip, tmp_path / "r.mp4", 90)
     info = video.probe(rotated)
-    frame = next(video.iter_frames(rotated, info, max_side=160))
+    frame = next(decode.iter_frames(rotated, info, max_side=160))
     assert frame.rgb.shape == (160, 120, 3) and frame.scale == pytest.approx(0.5)
     ys, xs = np.nonzero((frame.rgb[..., 0] > 200) & (frame.rgb[..., 1] < 60))
     assert ys.mean() > 80 and xs.mean() < 60  # still upright: block bottom-left
-    same = next(video.iter_frames(clip, video.probe(clip), max_side=4000))
+    same = next(decode.iter_frames(clip, video.probe(clip), max_side=4000))
     assert same.scale == 1.0 and same.rgb.shape == (240, 320, 3)

@@ -19,7 +19,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from worker.pipeline import video
+from worker.pipeline import decode, video
 from worker.pipeline.camera import LOW_CONFIDENCE, Calibration
 from worker.pipeline.errors import NoPersonError, PoseError, VideoTooShortError
 from worker.pipeline.kinematics import Angles, KinematicsParams, compute_angles
@@ -67,7 +67,7 @@ class AnalysisParams:
 @dataclass(frozen=True)
 class Analysis:
     """Result of `analyze`: the media facts, poses, angles, previews and warnings; ``decoding``
-    is what decoding the file found (``video.DecodeReport``), kept in summary.json."""
+    is what decoding the file found (``decode.DecodeReport``), kept in summary.json."""
 
     info: video.MediaInfo
     pose: PoseSequence
@@ -76,7 +76,7 @@ class Analysis:
     previews: list[tuple[int, np.ndarray]]
     warnings: list[str]
     backend_version: str
-    decoding: video.DecodeReport | None = None
+    decoding: decode.DecodeReport | None = None
 
 
 # Models are slow to create: one estimator per (backend, options) per process, reused.
@@ -149,7 +149,7 @@ def estimate_poses(
     hand: Hand,
     params: AnalysisParams,
     progress: Progress | None = None,
-    report: video.DecodeReport | None = None,
+    report: decode.DecodeReport | None = None,
 ) -> tuple[PoseSequence, list[tuple[int, np.ndarray]], str]:
     """Run the pose backend over every resampled frame, in time order.
 
@@ -166,7 +166,7 @@ def estimate_poses(
     est.reset()
     out: list[tuple[float, PoseFrame]] = []
     previews: list[tuple[int, np.ndarray]] = []
-    frames = video.iter_frames(
+    frames = decode.iter_frames(
         path, info, params.video, max_side=params.model_max_side, report=report
     )
     for frame in prefetch(frames) if params.workers != 1 else frames:
@@ -212,9 +212,9 @@ def analyze(
     if progress:
         progress("video", 0.0)
     info = info or video.probe(path, params.video)
-    decoding = video.DecodeReport()
+    decoding = decode.DecodeReport()
     pose, previews, version = estimate_poses(path, info, hand, params, progress, decoding)
-    damage = video.integrity_warnings(info, decoding)
+    damage = decode.integrity_warnings(info, decoding)
     if len(pose) == 0:
         raise PoseError("No frames could be analysed in this video.")
     if len(pose) < params.video.min_duration_s * params.video.fps:
@@ -222,7 +222,7 @@ def analyze(
         try:
             video.check_duration(len(pose) / params.video.fps, params.video)
         except VideoTooShortError as exc:
-            ends_early = [w for w in damage if w.startswith(video.ENDS_EARLY)]
+            ends_early = [w for w in damage if w.startswith(decode.ENDS_EARLY)]
             if ends_early:  # say why it is short: the file is cut off
                 raise VideoTooShortError(f"{exc.reason} {ends_early[0]}") from None
             raise

@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from worker.pipeline import video
+from worker.pipeline import decode, video
 from worker.pipeline.errors import CalibrationError, NotAVideoError
 from worker.pipeline.video import TIMELINE_FPS
 
@@ -58,7 +58,7 @@ def read_frames(
     """Decode the sampled frames of a recording.
 
     Decodes once, front to back, keeping only the sampled frames (the stream is decoded at the
-    sampling rate through ``video.iter_frames``).
+    sampling rate through ``decode.iter_frames``).
 
     Args:
         path: the recording.
@@ -74,7 +74,7 @@ def read_frames(
     vparams = video.VideoParams(fps=rate, min_duration_s=0.0, max_duration_s=max(
         info.duration_s + 5.0, 1.0) if math.isfinite(info.duration_s) else 3600.0)  # fmt: skip
     out: list[tuple[int, np.ndarray]] = []
-    for frame in video.iter_frames(path, info, vparams):
+    for frame in decode.iter_frames(path, info, vparams):
         out.append((round(frame.time_s * TIMELINE_FPS), frame.rgb))
         if len(out) >= sampling.max_frames:
             break
@@ -96,7 +96,7 @@ def read_frame(path: str | Path, info: video.MediaInfo, index: int) -> list[tupl
         CalibrationError: the recording has no such frame.
     """
     vparams = video.VideoParams(min_duration_s=0.0, max_duration_s=1e9)
-    frame = next(video.iter_frames(path, info, vparams, index, index + 1), None)
+    frame = next(decode.iter_frames(path, info, vparams, index, index + 1), None)
     if frame is None:
         raise CalibrationError(f"The recording has no frame {index}.")
     return [(frame.index, frame.rgb)]
