@@ -25,12 +25,8 @@ from worker.pipeline.pose.base import (
     available_backends,
     create_estimator,
 )
-from worker.pipeline.pose.sam3d_body import (
-    UPSTREAM_COMMIT,
-    SAM3DBodyPoseEstimator,
-    find_upstream,
-    mhr70_to_frame,
-)
+from worker.pipeline.pose.sam3d_body import SAM3DBodyPoseEstimator, mhr70_to_frame
+from worker.pipeline.pose.sam3d_body_setup import UPSTREAM_COMMIT, find_upstream
 
 W, H = 1280, 720
 FOCAL = float(np.hypot(W, H))  # upstream's default focal length
@@ -342,7 +338,7 @@ def test_missing_package_is_a_clear_error(
 def test_found_through_pythonpath_in_a_fresh_interpreter(checkout: Path) -> None:
     """The documented route: PYTHONPATH=<checkout> makes sam_3d_body *and* tools importable."""
     repo = Path(__file__).resolve().parents[2]
-    code = "from worker.pipeline.pose.sam3d_body import find_upstream; print(find_upstream())"
+    code = "from worker.pipeline.pose.sam3d_body_setup import find_upstream; print(find_upstream())"
     env = {**os.environ, "PYTHONPATH": f"{checkout}{os.pathsep}{repo}"}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          check=True, timeout=120)  # fmt: skip
