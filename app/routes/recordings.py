@@ -25,7 +25,7 @@ from app.deps import (
     VisitDep,
 )
 from app.models import HealthySubject, Recording, Status, User, Visit
-from app.services import audit, jobs, recordings, results
+from app.services import audit, jobs, progress, recordings, results
 from app.services.recordings import DeletionError, UploadError
 from app.storage import media_path
 from app.templating import flash, render
@@ -130,7 +130,7 @@ def recording_page(
 
 @router.get("/api/recordings/{recording_id}/status")
 def recording_status(rec: RecordingDep) -> JSONResponse:
-    return JSONResponse(recordings.status_payload(rec))
+    return JSONResponse(progress.status_payload(rec))
 
 
 @router.post("/recordings/{recording_id}/retry")

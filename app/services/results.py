@@ -18,7 +18,7 @@ from app.config import Settings
 from app.models import Patient, Recording, ReferenceSet, RefStatus, Score, Status, Visit
 from app.services import artifact_cache as cache
 from app.services.calibration import calibration_view
-from app.services.recordings import is_stale
+from app.services.progress import is_stale
 
 REPORT_UMAP_POINTS = 300  # per recording: a report overlays many recordings
 REPORT_ANGLE_FRAMES = 400  # per recording, for the distributions
