@@ -7,26 +7,21 @@ from __future__ import annotations
 
 import datetime as dt
 import enum
-from typing import Any, ClassVar
+from typing import Any
 
 from sqlalchemy import (
-    JSON,
     CheckConstraint,
-    DateTime,
     Float,
     ForeignKey,
     Index,
     Integer,
-    MetaData,
     String,
     Text,
     UniqueConstraint,
     event,
-    func,
     text,
 )
 from sqlalchemy.orm import (
-    DeclarativeBase,
     Mapped,
     ORMExecuteState,
     Session,
@@ -35,25 +30,12 @@ from sqlalchemy.orm import (
     with_loader_criteria,
 )
 
-NAMING = {
-    "ix": "ix_%(column_0_label)s",
-    "uq": "uq_%(table_name)s_%(column_0_name)s",
-    "ck": "ck_%(table_name)s_%(constraint_name)s",
-    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
-    "pk": "pk_%(table_name)s",
-}
-
-
-def utcnow() -> dt.datetime:
-    return dt.datetime.now(dt.UTC)
-
-
-class Base(DeclarativeBase):
-    metadata = MetaData(naming_convention=NAMING)
-    type_annotation_map: ClassVar[dict[Any, Any]] = {
-        dt.datetime: DateTime(timezone=True),
-        dict[str, Any]: JSON,
-    }
+from app.models_accounts import AuditEvent as AuditEvent
+from app.models_accounts import LoginFailure as LoginFailure
+from app.models_accounts import UserSession as UserSession
+from app.models_base import NAMING as NAMING
+from app.models_base import Base as Base
+from app.models_base import utcnow as utcnow
 
 
 class Role(enum.StrEnum):
@@ -100,32 +82,6 @@ class User(Base):
     @property
     def is_admin(self) -> bool:
         return self.role == Role.admin.value
-
-
-class UserSession(Base):
-    """One login (app/services/sessions.py): the signed cookie carries a random token whose
-    SHA-256 is ``token_hash``; checked on every request, ended by logout, a password change,
-    disabling the account, the idle timeout or the absolute lifetime."""
-
-    __tablename__ = "user_sessions"
-    id: Mapped[int] = mapped_column(primary_key=True)
-    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
-    user_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="CASCADE"), index=True)
-    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
-    last_seen_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
-    revoked_at: Mapped[dt.datetime | None]
-    address: Mapped[str | None] = mapped_column(String(64))
-    user: Mapped[User] = relationship()
-
-
-class LoginFailure(Base):
-    """A failed login, counted per e-mail and per client address (app/services/logins.py)."""
-
-    __tablename__ = "login_failures"
-    id: Mapped[int] = mapped_column(primary_key=True)
-    email: Mapped[str] = mapped_column(String(254), index=True)
-    address: Mapped[str] = mapped_column(String(64), index=True)
-    at: Mapped[dt.datetime] = mapped_column(default=utcnow, index=True)
 
 
 class Patient(Base):
@@ -383,26 +339,6 @@ class Score(Base):
     recording: Mapped[Recording] = relationship(back_populates="scores")
     reference_set: Mapped[ReferenceSet] = relationship()
     __table_args__ = (UniqueConstraint("recording_id", "reference_set_id"),)
-
-
-class AuditEvent(Base):
-    """Who did what to which object, from which address. ``detail`` is a short note (ids, a file
-    name, the e-mail a failed login tried); ``changes`` holds before/after values of edits and
-    deletes ({"before": {...}, "after": {...}}): the audit table is the one place for them,
-    server logs name ids only."""
-
-    __tablename__ = "audit_events"
-    id: Mapped[int] = mapped_column(primary_key=True)
-    user_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
-    action: Mapped[str] = mapped_column(String(32), index=True)
-    object_type: Mapped[str] = mapped_column(String(32))
-    object_id: Mapped[int | None]
-    detail: Mapped[str | None] = mapped_column(String(500))
-    address: Mapped[str | None] = mapped_column(String(64))
-    changes: Mapped[dict[str, Any] | None]
-    at: Mapped[dt.datetime] = mapped_column(default=utcnow, server_default=func.now(), index=True)
-    user: Mapped[User | None] = relationship()
-    __table_args__ = (Index("ix_audit_events_object", "object_type", "object_id"),)
 
 
 class JobMarker(Base):
