@@ -1,0 +1,23 @@
+"""clean reference and readable report (issue 12)
+
+Revision ID: 0009
+Revises: 0008
+Create Date: 2026-12-15 02:45:00
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+revision: str = "0009"
+down_revision: str | None = "0008"
+branch_labels: str | Sequence[str] | None = None
+depends_on: str | Sequence[str] | None = None
+
+
+def upgrade() -> None:
+    pass  # placeholder, pre-chained so parallel work cannot make two heads
+
+
+def downgrade() -> None:
+    pass
