@@ -7,14 +7,20 @@ import pytest
 
 from tests.skeletons import camera_sequence, random_angles
 from worker.pipeline.camera import camera_to_world
+from worker.pipeline.filtering import UNFILTERED
 from worker.pipeline.kinematics import (
     ANGLE_NAMES,
     N_ANGLES,
+    KinematicsParams,
     align_to_gravity,
     angle_between,
     compute_angles,
     finger_angles,
 )
+
+# Random, unrelated angles on every frame: no real motion, so these geometry checks run with
+# the temporal filter off (tests/pipeline/test_filtering.py covers filtering).
+RAW = KinematicsParams(filtering=UNFILTERED)
 
 
 @pytest.mark.parametrize("side", ["left", "right"])
@@ -23,7 +29,7 @@ def test_chosen_angles_come_back_within_half_a_degree(side: str, pitch: float) -
     rng = np.random.default_rng(7)
     truth = [random_angles(rng) for _ in range(40)]
     seq = camera_sequence(truth, pitch_deg=pitch, roll_deg=4.0, side=side)
-    got = compute_angles(seq, pitch_deg=pitch, roll_deg=4.0)
+    got = compute_angles(seq, pitch_deg=pitch, roll_deg=4.0, params=RAW)
     want = np.array([[a[n] for n in ANGLE_NAMES] for a in truth])
     assert got.values.shape == (40, N_ANGLES)
     assert got.valid.all()

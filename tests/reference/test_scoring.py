@@ -160,3 +160,84 @@ def test_fuzzy_membership_matches_umaps_own(ref: Reference) -> None:
     ours = embedding.fuzzy_membership(dists, 20)
     np.testing.assert_allclose(ours.ravel(), vals, rtol=2e-3, atol=1e-6)
     assert ours[0, 0] == 1.0
+
+
+def test_the_reference_stores_its_filter_settings(ref: Reference, tmp_path) -> None:
+    from worker.pipeline import reference
+    from worker.pipeline.filtering import FilterParams
+
+    assert ref.filtering == FilterParams().as_dict()
+    assert ref.filtering_params() == FilterParams()
+    assert ref.summary()["filtering"]["method"] == "gated-butterworth"
+    reference.save_reference(ref, tmp_path / "r.bbtref")
+    assert reference.load_reference(tmp_path / "r.bbtref").filtering == ref.filtering
+
+
+def _legacy(ref: Reference) -> Reference:
+    """``ref`` as a reference written before filter settings were stored (no such key)."""
+    from dataclasses import replace
+
+    from worker.pipeline.reference import fileformat
+
+    old = replace(ref, filtering=None)
+    meta = fileformat._ref_metadata(old)
+    assert "filtering" not in meta
+    arrays = {n: getattr(old, n) for n in fileformat.ARRAYS}
+    return fileformat.assemble(meta, arrays, fileformat.content_hash(meta, arrays))
+
+
+def test_other_filter_settings_are_refused_with_a_reason(ref: Reference, tmp_path) -> None:
+    from worker.pipeline import reference
+    from worker.pipeline.filtering import UNFILTERED, FilterParams
+
+    table = synth.synthetic_recording(TEST_SEED, 0, duration_s=5.0).table()
+    other = scoring.score_recording(table, ref, FilterParams(cutoff_hz=4.0))
+    assert not other.scorable and other.score is None
+    assert "other filter settings" in other.reason and "cutoff_hz" in other.reason
+    assert not scoring.score_recording(table, ref, UNFILTERED).scorable
+    # An old reference (no settings stored) was built unfiltered: filtered angles are refused.
+    path = tmp_path / "old.bbtref"
+    reference.save_reference(_legacy(ref), path)
+    old = reference.load_reference(path)
+    assert old.filtering is None and old.filtering_params() == UNFILTERED
+    refused = scoring.score_recording(table, old)
+    assert not refused.scorable and "Rebuild the reference" in refused.reason
+
+
+def test_scoring_a_folder_recomputes_its_angles_with_the_references_settings(
+    ref: Reference, tmp_path
+) -> None:
+    from worker.pipeline.artifacts import read_summary, write_summary
+    from worker.pipeline.filtering import UNFILTERED
+    from worker.pipeline.kinematics import KinematicsParams, compute_angles
+
+    rec = synth.synthetic_recording(TEST_SEED, 1, duration_s=SECONDS)
+    folder = synth.write_recording(rec, tmp_path / "rec", plot=False)
+    summary = read_summary(folder)
+    summary.pop("schema")
+    summary["filtering"] = UNFILTERED.as_dict()  # as if analysed without filtering
+    write_summary(folder / "summary.json", summary)
+    # angles.csv holds the filtered angles; the folder is re-filtered from keypoints.npz: the
+    # same frames, so the same score as scoring the recording directly.
+    direct = scoring.score_recording(rec.table(), ref)
+    again = scoring.score_folder(folder, ref)
+    assert again.scorable and again.score == pytest.approx(direct.score, rel=1e-9)
+    # Against an old, unfiltered reference the folder's (filtered) angles are recomputed raw.
+    summary["filtering"] = rec.angles.filtering
+    write_summary(folder / "summary.json", summary)
+    old = _legacy(ref)
+    raw = compute_angles(rec.pose, rec.pitch_deg, params=KinematicsParams(filtering=UNFILTERED))
+    want = scoring.score_recording(AngleTable(raw.times_s, raw.values, raw.valid), old, UNFILTERED)
+    assert scoring.score_folder(folder, old).score == pytest.approx(want.score, rel=1e-9)
+
+
+def test_members_must_share_their_filter_settings() -> None:
+    from worker.pipeline import reference
+    from worker.pipeline.errors import ReferenceBuildError
+    from worker.pipeline.filtering import UNFILTERED, FilterParams
+
+    new = {"filtering": {**FilterParams().as_dict(), "noise_deg": {}}}
+    assert reference.common_filtering([new, new]) == FilterParams()
+    assert reference.common_filtering([{}, {"angles": {}}]) == UNFILTERED  # before filtering
+    with pytest.raises(ReferenceBuildError, match="2 different filter settings"):
+        reference.common_filtering([new, {}])

@@ -3,14 +3,18 @@
 Axes and the camera's orientation: ``worker.pipeline.camera``.
 
 Angles are unsigned 3D angles between adjacent segment vectors, in degrees, 0 = straight.
+The keypoints are filtered over time first (``worker.pipeline.filtering``; settings in
+``KinematicsParams.filtering``), and fingers whose 3D disagrees with the 2D image are not scored.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from worker.pipeline import filtering
 from worker.pipeline.camera import camera_to_world
 from worker.pipeline.pose.base import BODY_INDEX, HAND_JOINTS, Hand, PoseSequence
 
@@ -117,17 +121,23 @@ def arm_angles(body: np.ndarray, middle_mcp: np.ndarray, side: Hand) -> np.ndarr
     )
 
 
+# A pose frame whose note contains this was filled in by the pose stage, not measured.
+NOT_MEASURED = "interpolated"
+
+
 @dataclass(frozen=True)
 class KinematicsParams:
-    """When a frame counts as tracked.
+    """When a frame counts as tracked, and how keypoints are filtered.
 
     Attributes:
         min_arm_visibility: tested shoulder, elbow and wrist must be at least this visible.
         min_hand_score: tested hand detection confidence needed.
+        filtering: temporal filtering and depth checks (``filtering.FilterParams``).
     """
 
     min_arm_visibility: float = 0.5
     min_hand_score: float = 0.5
+    filtering: filtering.FilterParams = field(default_factory=filtering.FilterParams)
 
 
 @dataclass(frozen=True)
@@ -140,7 +150,12 @@ class Angles:
         valid: (T,) bool, frame fully tracked (all 18 angles finite and thresholds met).
         pitch_deg, roll_deg: the calibration applied.
         calibrated: False when pitch/roll were not measured (identity alignment).
-        world_body: (T, 8, 3) and world_hand: (T, 21, 3), the gravity-aligned keypoints.
+        world_body: (T, 8, 3) and world_hand: (T, 21, 3), the gravity-aligned keypoints
+            (as measured, before filtering).
+        raw_values: (T, 18) degrees from the unfiltered keypoints (NaN where not measured).
+        doubtful: (T, 5) bool, fingers (``filtering.FINGER_JOINTS`` order) whose 3D disagreed
+            with the 2D image; their angles are NaN and the frame invalid.
+        filtering: the settings used, "noise_deg" per angle and counts (summary.json).
     """
 
     times_s: np.ndarray
@@ -151,6 +166,40 @@ class Angles:
     calibrated: bool
     world_body: np.ndarray
     world_hand: np.ndarray
+    raw_values: np.ndarray | None = None
+    doubtful: np.ndarray | None = None
+    filtering: dict[str, Any] = field(default_factory=dict)
+
+
+def _all_angles(body: np.ndarray, hand: np.ndarray, side: Hand) -> np.ndarray:
+    """(T, 18) degrees from world-frame body (T, 8, 3) and hand (T, 21, 3)."""
+    return np.concatenate(
+        [finger_angles(hand), arm_angles(body, hand[:, _H["middle_mcp"]], side)], axis=1
+    )
+
+
+# The finger angles (columns of FINGER_ANGLES) that use each finger's keypoints.
+_FINGER_COLUMNS = {
+    f: [i for i, n in enumerate(FINGER_ANGLES) if n.startswith(f + "_")]
+    for f in filtering.FINGER_JOINTS
+}
+
+
+def _filtered_keypoints(
+    pose: PoseSequence, measured: np.ndarray, params: KinematicsParams
+) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame body (T, 8, 3) and hand (T, 21, 3), filtered over time (NaN where not
+    measured); the hand's wrist sits on the filtered body wrist, as in the pose stage."""
+    fp = params.filtering
+    body, hand = pose.body_world, pose.hand_world
+    fs = float(1.0 / np.median(np.diff(pose.times_s)))
+    body_ok = measured & np.isfinite(body).all(axis=(1, 2))
+    hand_ok = measured & np.isfinite(hand).all(axis=(1, 2))
+    hand_ok &= pose.hand_score >= params.min_hand_score
+    body_f = filtering.smooth(body.reshape(len(body), -1), body_ok, fs, fp).reshape(body.shape)
+    wrist = body_f[:, BODY_INDEX[f"{pose.hand}_wrist"]]
+    hand_f = filtering.filter_hand(hand, pose.hand_image, hand_ok, fs, fp) + wrist[:, None]
+    return body_f, hand_f
 
 
 def compute_angles(
@@ -165,23 +214,48 @@ def compute_angles(
         pose: the recording's poses (camera frame).
         pitch_deg: camera pitch from calibration; ``None`` = not calibrated (identity, flagged).
         roll_deg: camera roll.
-        params: tracking thresholds.
+        params: tracking thresholds and filtering settings.
 
     Returns:
-        Angles; invalid frames keep whatever angles could be computed but are never filled in.
+        Angles from the filtered keypoints; invalid frames keep whatever angles could be
+        computed but are never filled in. Frames whose pose note says "interpolated" are not
+        measured (NaN, invalid); fingers whose 3D contradicts the 2D (``Angles.doubtful``) are
+        NaN on that frame, so the frame is invalid.
     """
     params = params or KinematicsParams()
+    fp = params.filtering
     calibrated = pitch_deg is not None
     pitch = float(pitch_deg) if pitch_deg is not None else 0.0
     roll = float(roll_deg) if calibrated else 0.0
     body = align_to_gravity(pose.body_world, pitch, roll)
     hand = align_to_gravity(pose.hand_world, pitch, roll)
-    values = np.concatenate(
-        [finger_angles(hand), arm_angles(body, hand[:, _H["middle_mcp"]], pose.hand)], axis=1
-    )
+    measured = np.array([NOT_MEASURED not in n.lower() for n in pose.notes], dtype=bool)
+    measured = measured.reshape(len(pose))
+    raw = _all_angles(body, hand, pose.hand)
+    raw[~measured] = np.nan
+    values = raw.copy()
+    if fp.method != "none" and len(pose) > 1:
+        # Filtered in the camera frame, so the calibration changes nothing but the rotation.
+        body_f, hand_f = _filtered_keypoints(pose, measured, params)
+        values = _all_angles(
+            align_to_gravity(body_f, pitch, roll), align_to_gravity(hand_f, pitch, roll), pose.hand
+        )
+    doubtful = np.zeros((len(pose), len(filtering.FINGER_JOINTS)), dtype=bool)
+    if fp.depth_check:
+        doubtful = filtering.depth_doubts(pose.hand_world, pose.hand_image, fp)
+        for f, name in enumerate(filtering.FINGER_JOINTS):
+            values[np.ix_(doubtful[:, f], np.array(_FINGER_COLUMNS[name]))] = np.nan
     side = [BODY_INDEX[f"{pose.hand}_{j}"] for j in ("shoulder", "elbow", "wrist")]
     arm_seen = (pose.body_visibility[:, side] >= params.min_arm_visibility).all(axis=1)
     valid = np.isfinite(values).all(axis=1) & arm_seen & (pose.hand_score >= params.min_hand_score)
+    report = {
+        **fp.as_dict(),
+        "noise_deg": filtering.noise_deg(raw[valid], values[valid], ANGLE_NAMES)
+        if fp.method != "none"
+        else dict.fromkeys(ANGLE_NAMES, None),
+        "doubtful_frames": int(doubtful.any(axis=1).sum()),
+        "not_measured_frames": int((~measured).sum()),
+    }
     return Angles(
         times_s=pose.times_s.copy(),
         values=values,
@@ -191,4 +265,7 @@ def compute_angles(
         calibrated=calibrated,
         world_body=body,
         world_hand=hand,
+        raw_values=raw,
+        doubtful=doubtful,
+        filtering=report,
     )

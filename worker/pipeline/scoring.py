@@ -7,6 +7,12 @@ healthy movement); percentile = where the score falls among the healthy recordin
 leave-subject-out scores. UMAP coordinates place each frame against the reference's fixed
 embedding (``worker.pipeline.embedding``), so they are comparable across visits scored against
 one version.
+
+A reference stores the filter settings its members' angles were computed with
+(``Reference.filtering``); a recording is scored only with the same settings.
+``score_recording`` refuses (not scorable, with the reason) when they differ; ``score_folder``
+recomputes the recording's angles from its stored keypoints with the reference's settings.
+An old reference without settings was built from unfiltered angles (``filtering.UNFILTERED``).
 """
 
 from __future__ import annotations
@@ -14,12 +20,14 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from worker.pipeline import embedding
 from worker.pipeline.artifacts import AngleTable
+from worker.pipeline.filtering import FilterParams, settings_of
 from worker.pipeline.kinematics import N_ANGLES
 from worker.pipeline.reference import Reference, project
 
@@ -134,40 +142,58 @@ def umap_coordinates(feats: np.ndarray, ref: Reference) -> np.ndarray:
     )
 
 
-def score_recording(table: AngleTable, ref: Reference) -> ScoreResult:
+def settings_mismatch(recording: FilterParams, ref: Reference) -> str:
+    """Why a recording filtered with ``recording`` may not be scored against ``ref``: one plain
+    sentence, or "" when it may."""
+    want = ref.filtering_params()
+    if recording == want:
+        return ""
+    if ref.filtering is None:
+        return (
+            f"Reference {ref.version} was built before filter settings were stored (from "
+            f"unfiltered angles), but this recording's angles are filtered ({recording.method}). "
+            "Rebuild the reference from its members, or re-score from the analysis folder."
+        )
+    diff = sorted(k for k, v in want.as_dict().items() if recording.as_dict()[k] != v)
+    return (
+        f"Reference {ref.version} was built with other filter settings ({', '.join(diff)} "
+        "differ), so its frames are not comparable with this recording's. Re-score from the "
+        "analysis folder (angles are recomputed) or rebuild the reference."
+    )
+
+
+def score_recording(
+    table: AngleTable, ref: Reference, filtering: FilterParams | None = None
+) -> ScoreResult:
     """Score one recording's angles against ``ref``.
 
     Args:
         table: angles.csv read back; values (T, 18) degrees, valid (T,) bool.
         ref: a healthy reference version.
+        filtering: the filter settings ``table`` was computed with
+            (``filtering.settings_of(summary)``); None = the current defaults.
 
     Returns:
         ScoreResult; not scorable (never a number) with fewer than
-        ``ref.params.min_valid_frames`` valid frames.
+        ``ref.params.min_valid_frames`` valid frames, or when the reference was built with
+        other filter settings (``settings_mismatch``).
     """
     values = np.asarray(table.values, dtype=float)
     if values.ndim != 2 or values.shape[1] != N_ANGLES:
         raise ValueError(f"angles must be (T, {N_ANGLES}), got {values.shape}")
+    refused = settings_mismatch(filtering or FilterParams(), ref)
+    if refused:
+        return _not_scorable(refused, 0, len(values), ref)
     ok = np.asarray(table.valid, dtype=bool) & np.isfinite(values).all(axis=1)
     used = np.flatnonzero(ok)
     need = ref.params.min_valid_frames
     if used.size < need:
-        return ScoreResult(
-            scorable=False,
-            reason=(
-                f"Only {used.size} of {len(values)} frames have the tested hand and arm fully "
-                f"tracked; at least {need} are needed for a score. Re-record with the hand and "
-                "arm in view."
-            ),
-            score=None,
-            D=None,
-            percentile=None,
-            frames_used=int(used.size),
-            B=ref.B,
-            reference_version=ref.version,
-            frames_total=len(values),
-            synthetic_reference=ref.synthetic,
+        reason = (
+            f"Only {used.size} of {len(values)} frames have the tested hand and arm fully "
+            f"tracked; at least {need} are needed for a score. Re-record with the hand and "
+            "arm in view."
         )
+        return _not_scorable(reason, int(used.size), len(values), ref)
     feats = features(values[used], ref)
     dist = knn_distance(feats, ref)
     D = float(dist.mean())
@@ -189,6 +215,46 @@ def score_recording(table: AngleTable, ref: Reference) -> ScoreResult:
         frames_total=len(values),
         synthetic_reference=ref.synthetic,
     )
+
+
+def _not_scorable(reason: str, used: int, total: int, ref: Reference) -> ScoreResult:
+    return ScoreResult(
+        scorable=False,
+        reason=reason,
+        score=None,
+        D=None,
+        percentile=None,
+        frames_used=used,
+        B=ref.B,
+        reference_version=ref.version,
+        frames_total=total,
+        synthetic_reference=ref.synthetic,
+    )
+
+
+def score_folder(folder: str | Path, ref: Reference) -> ScoreResult:
+    """Score an analysis folder against ``ref``, with the reference's filter settings.
+
+    When the folder's angles were computed with other settings (summary.json "filtering";
+    none = unfiltered, written before filtering existed), they are recomputed from its
+    keypoints.npz and calibration with ``ref``'s settings; angles.csv is left as it is.
+    Without keypoints the recording is refused (``settings_mismatch``).
+    """
+    from worker.pipeline import artifacts
+    from worker.pipeline.kinematics import KinematicsParams, compute_angles
+
+    folder = Path(folder)
+    summary = artifacts.read_summary(folder)
+    have = settings_of(summary)
+    if not settings_mismatch(have, ref) or not (folder / artifacts.KEYPOINTS_NPZ).is_file():
+        return score_recording(artifacts.read_angles(folder), ref, have)
+    cal = summary.get("calibration") or {}
+    pitch = cal.get("pitch_deg") if cal.get("calibrated") else None
+    params = KinematicsParams(filtering=ref.filtering_params())
+    angles = compute_angles(artifacts.read_pose(folder), pitch, cal.get("roll_deg") or 0.0, params)
+    log.info("re-filtered %s with reference %s's settings", folder, ref.version)
+    table = AngleTable(angles.times_s, angles.values, angles.valid)
+    return score_recording(table, ref, params.filtering)
 
 
 def warm_up(ref: Reference) -> None:

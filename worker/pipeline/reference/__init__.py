@@ -20,7 +20,7 @@ healthy-angle sample). Scoring a recording against a reference is ``worker.pipel
 """
 
 from worker.pipeline.reference.baseline import healthy_baseline, leave_subject_out_distances
-from worker.pipeline.reference.build import build_reference
+from worker.pipeline.reference.build import build_reference, common_filtering
 from worker.pipeline.reference.fileformat import (
     FORMAT,
     HEALTHY_ANGLES,
@@ -50,6 +50,7 @@ __all__ = [
     "Reference",
     "ReferenceParams",
     "build_reference",
+    "common_filtering",
     "fit_pca",
     "healthy_baseline",
     "leave_subject_out_distances",

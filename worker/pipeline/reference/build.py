@@ -10,14 +10,16 @@ from __future__ import annotations
 import datetime as dt
 import hashlib
 import logging
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from worker.pipeline import embedding
 from worker.pipeline.artifacts import AngleTable
 from worker.pipeline.errors import ReferenceBuildError
+from worker.pipeline.filtering import FilterParams, settings_of
 from worker.pipeline.kinematics import N_ANGLES, N_FINGER
 from worker.pipeline.reference.baseline import healthy_baseline, leave_subject_out_distances
 from worker.pipeline.reference.fileformat import assemble, content_hash, metadata
@@ -99,6 +101,24 @@ def _healthy_frames(
     )  # fmt: skip
 
 
+def common_filtering(summaries: Sequence[Mapping[str, Any]]) -> FilterParams:
+    """The filter settings all members' angles share, from their summary.json dicts (a summary
+    from before filtering existed reads as UNFILTERED); pass it to ``build_reference``.
+
+    Raises:
+        ReferenceBuildError: no members, or members analysed with different settings.
+    """
+    found = {settings_of(s) for s in summaries}
+    if not found:
+        raise ReferenceBuildError("No healthy recordings given.")
+    if len(found) > 1:
+        raise ReferenceBuildError(
+            f"The {len(summaries)} healthy recordings were analysed with {len(found)} different "
+            "filter settings; re-analyse the older ones so that every member is filtered alike."
+        )
+    return found.pop()
+
+
 def umap_fit_rows(n: int, max_frames: int) -> np.ndarray:
     """(M,) rows of n healthy frames UMAP is fitted on: all, or max_frames evenly strided.
 
@@ -123,6 +143,7 @@ def build_reference(
     params: ReferenceParams | None = None,
     progress: Progress | None = None,
     version: str | None = None,
+    filtering: FilterParams | None = None,
 ) -> Reference:
     """Build a healthy reference version from healthy recordings' angle tables.
 
@@ -134,6 +155,9 @@ def build_reference(
         progress: called as progress(stage, fraction), stages "features", "baseline", "umap",
             "done".
         version: the version name; default "ref-<UTC time>-<hash prefix of the members>".
+        filtering: the filter settings the members' angles were computed with (stored; a
+            recording is only scored with the same); default the current ``FilterParams()``.
+            ``common_filtering(summaries)`` reads them from the members' summary.json.
 
     Returns:
         The Reference (not yet saved: see ``save_reference``).
@@ -197,6 +221,7 @@ def build_reference(
         created_at=created.isoformat(),
         software_version=_software_version(),
         synthetic=any(m.synthetic for m in h.kept),
+        filtering=(filtering or FilterParams()).as_dict(),
     )
     ref = assemble(meta, arrays, content_hash(meta, arrays))
     if progress:

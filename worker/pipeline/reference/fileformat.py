@@ -63,8 +63,14 @@ def metadata(
     created_at: str,
     software_version: str,
     synthetic: bool,
+    filtering: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The JSON metadata of a reference (``meta.json`` without its content hash)."""
+    """The JSON metadata of a reference (``meta.json`` without its content hash).
+
+    ``filtering`` (the members' filter settings) is left out when None, so a reference written
+    before settings were stored keeps its content hash.
+    """
+    extra = {} if filtering is None else {"filtering": dict(filtering)}
     return {
         "format": FORMAT,
         "version": version,
@@ -76,6 +82,7 @@ def metadata(
         "created_at": created_at,
         "software_version": software_version,
         "synthetic": synthetic,
+        **extra,
     }
 
 
@@ -90,6 +97,7 @@ def _ref_metadata(ref: Reference) -> dict[str, Any]:
         created_at=ref.created_at,
         software_version=ref.software_version,
         synthetic=ref.synthetic,
+        filtering=ref.filtering,
     )
 
 
@@ -111,6 +119,7 @@ def assemble(meta: dict[str, Any], arrays: dict[str, np.ndarray], digest: str) -
         created_at=str(meta["created_at"]),
         software_version=str(meta["software_version"]),
         synthetic=bool(meta["synthetic"]),
+        filtering=meta.get("filtering"),
         **frozen,
     )
 

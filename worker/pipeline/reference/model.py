@@ -9,6 +9,7 @@ from typing import Any, TypedDict
 
 import numpy as np
 
+from worker.pipeline.filtering import UNFILTERED, FilterParams, settings_from
 from worker.pipeline.kinematics import N_FINGER
 from worker.pipeline.reference.knn import NeighbourIndex, nn_index
 
@@ -99,6 +100,9 @@ class Reference:
         created_at: ISO-8601 UTC time of the build.
         software_version: bbt-vision version that built it.
         synthetic: any member is synthetic (label every view that shows it).
+        filtering: the keypoint filter settings (``filtering.FilterParams.as_dict``) its
+            members' angles were computed with; None = a reference built before settings were
+            stored, whose angles were unfiltered (``filtering_params`` reads it as UNFILTERED).
     """
 
     version: str
@@ -124,6 +128,7 @@ class Reference:
     created_at: str
     software_version: str
     synthetic: bool
+    filtering: dict[str, Any] | None = None
     _cache: dict[str, NeighbourIndex] = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -134,6 +139,10 @@ class Reference:
     def healthy_umap_subject(self) -> np.ndarray:
         """(M,) subject id of each ``healthy_umap`` point."""
         return np.asarray(self.subjects)[self.healthy_subject[self.umap_fit_rows]]
+
+    def filtering_params(self) -> FilterParams:
+        """The filter settings of its members' angles (UNFILTERED for an old reference)."""
+        return UNFILTERED if self.filtering is None else settings_from(self.filtering)
 
     def knn_index(self) -> NeighbourIndex:
         """The k-NN index over all healthy features (built once; not stored in the file)."""
@@ -178,4 +187,5 @@ class Reference:
                 "max": float(self.healthy_scores.max()),
             },
             "excluded": [{"recording_id": r, "reason": why} for r, why in self.excluded],
+            "filtering": self.filtering_params().as_dict(),
         }

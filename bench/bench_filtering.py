@@ -1,0 +1,400 @@
+"""Benchmark: does the keypoint filter make resting hands steady and keep real motion? (issue 14)
+
+    .venv/bin/python bench/bench_filtering.py [--no-score] [--cache var/bench-filtering]
+
+Prints tables, raw (``filtering.UNFILTERED``) vs filtered (``FilterParams()`` defaults):
+
+1. resting real hands (../shared/media; still stretches: ``still_stretches``, or a shaken still
+   image) -> median frame-to-frame change and per-angle SD pooled over stretches, on the TUNED
+   clips (settings chosen on these) and on HELD-OUT ones, separately;
+2. real arm ranges: elbow and shoulder p5–p95 spreads before/after (not flattened);
+3. synthetic finger closures (0.2 s) and arm cycles (1–2 s) with depth noise matched to the
+   real resting noise -> range and peak angular velocity vs the known values (SYNTHETIC);
+4. the score: held-out synthetic healthy subjects and impaired variants against references
+   built raw and filtered (SYNTHETIC; ``--no-score`` skips this ~3 min part);
+5. time: filtering's share of the analysis time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("GLOG_minloglevel", "2")
+os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / "var" / "numba-cache"))
+MEDIA = Path(os.environ.get("BBT_MEDIA_DIR", ROOT.parent / "shared" / "media"))
+
+from worker.pipeline import filtering  # noqa: E402
+from worker.pipeline.filtering import UNFILTERED, FilterParams  # noqa: E402
+from worker.pipeline.kinematics import (  # noqa: E402
+    ANGLE_NAMES,
+    FINGER_ANGLES,
+    KinematicsParams,
+    compute_angles,
+    finger_angles,
+)
+
+FS = 22.0
+# (clip, how): "pipeline" = worker.pipeline.analysis (Pose + Hands, the tested hand), "hands" =
+# MediaPipe Hands alone (the body is out of view in these clips; finger angles need no body),
+# "photo" = a real photo of resting hands, or one frame of a clip ("clip.mp4@seconds"), filmed
+# by a jittering camera (3 s of sub-pixel shifts, 0.2° turns and sensor noise; the hand truly
+# never moves, so the whole clip is a still stretch) through MediaPipe Hands.
+TUNED = [
+    ("seated_reach_grasp_cube_aruco.mp4", "pipeline", "left"),
+    ("seated_reach_grasp_cube_aruco.mp4", "pipeline", "right"),
+    ("seated_reach_grasp_cube_aruco.mp4", "hands", "Left"),
+    ("seated_reach_grasp_cube_aruco.mp4", "hands", "Right"),
+]
+HELD_OUT = [
+    ("hands_at_table_overshoulder_1080p.mp4", "hands", "Left"),
+    ("single_hand_reaching_360p.mp4", "hands", "Left"),
+    ("upper_body_thumbs_up_720p.mp4", "hands", "Left"),
+    ("upper_body_thumbs_up_720p.mp4", "pipeline", "right"),
+    ("desk_box_resting_hands.png", "photo", "Left"),
+    ("hands_at_table_overshoulder_1080p.mp4@1.0", "photo", "Left"),
+    ("upper_body_thumbs_up_720p.mp4@4.0", "photo", "Left"),
+    ("single_hand_reaching_360p.mp4@2.0", "photo", "Left"),
+]
+# HELD_OUT was looked at once with an earlier stillness gate, which was then changed, so it is
+# no longer untouched; these other frames were run only once, at the end, for the report.
+HELD_OUT_FRESH = [
+    ("hands_at_table_overshoulder_1080p.mp4@2.5", "photo", "Left"),
+    ("upper_body_thumbs_up_720p.mp4@1.5", "photo", "Left"),
+    ("upper_body_thumbs_up_720p.mp4@6.5", "photo", "Left"),
+    ("single_hand_reaching_360p.mp4@6.0", "photo", "Left"),
+]
+
+
+def _pipeline_pose(clip: str, hand: str):
+    from worker.pipeline import analysis, video
+
+    params = analysis.AnalysisParams()
+    info = video.probe(MEDIA / clip, params.video)
+    seq, _, _ = analysis.estimate_poses(MEDIA / clip, info, hand, params)  # type: ignore[arg-type]
+    return seq
+
+
+def _hands(frames: Iterator[tuple[np.ndarray, float]], label: str) -> dict[str, np.ndarray]:
+    """MediaPipe Hands (model_complexity 1, tracking) over (rgb, px scale) frames: one hand."""
+    import mediapipe as mp
+
+    hands = mp.solutions.hands.Hands(static_image_mode=False, model_complexity=1, max_num_hands=2)
+    out: dict[str, list[Any]] = {"hand_image": [], "hand_world": [], "score": []}
+    for rgb, scale in frames:
+        h, w = rgb.shape[:2]
+        res = hands.process(rgb)
+        got: tuple[Any, ...] = (np.full((21, 2), np.nan), np.full((21, 3), np.nan), 0.0)
+        for lm, wl, hd in zip(res.multi_hand_landmarks or [], res.multi_hand_world_landmarks or [],
+                              res.multi_handedness or [], strict=False):  # fmt: skip
+            if hd.classification[0].label == label:
+                got = (np.array([(p.x * w / scale, p.y * h / scale) for p in lm.landmark]),
+                       np.array([(p.x, p.y, p.z) for p in wl.landmark]),
+                       hd.classification[0].score)  # fmt: skip
+        for key, v in zip(out, got, strict=True):
+            out[key].append(v)
+    hands.close()
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def _frames(clip: str) -> Iterator[tuple[np.ndarray, float]]:
+    from worker.pipeline import decode, video
+
+    vp = video.VideoParams()
+    info = video.probe(MEDIA / clip, vp)
+    for fr in decode.iter_frames(MEDIA / clip, info, vp, max_side=1280):
+        yield fr.rgb, fr.scale
+
+
+def _shaken(source: str, frames: int = 66) -> Iterator[tuple[np.ndarray, float]]:
+    """A photo (upscaled 2×: it is small) or the frame at "clip.mp4@seconds", seen by a camera
+    shaking a little: sub-pixel shifts, 0.2° turns, 0.3 % zoom, sensor noise (seed 0)."""
+    import cv2
+
+    if "@" in source:
+        clip, at = source.split("@")
+        img = next(rgb for i, (rgb, _) in enumerate(_frames(clip)) if i / FS >= float(at))
+    else:
+        img = cv2.cvtColor(cv2.imread(str(MEDIA / source)), cv2.COLOR_BGR2RGB)
+        img = cv2.resize(img, None, fx=2.0, fy=2.0, interpolation=cv2.INTER_CUBIC)
+    h, w = img.shape[:2]
+    rng = np.random.default_rng(0)
+    for _ in range(frames):
+        a, sc = np.radians(rng.normal(0, 0.2)), 1 + rng.normal(0, 0.003)
+        M = np.array([[sc * np.cos(a), -sc * np.sin(a), 0], [sc * np.sin(a), sc * np.cos(a), 0]])
+        M[:, 2] = (np.eye(2) - M[:, :2]) @ [w / 2, h / 2] + rng.normal(0, 0.7, 2)
+        fr = cv2.warpAffine(img, M, (w, h), borderMode=cv2.BORDER_REFLECT).astype(float)
+        yield np.clip(fr + rng.normal(0, 2.0, fr.shape), 0, 255).astype(np.uint8), 1.0
+
+
+def load(clip: str, how: str, hand: str, cache: Path | None) -> dict[str, np.ndarray]:
+    path = cache / f"{clip}-{how}-{hand}.npz" if cache else None
+    if path and path.is_file():
+        return dict(np.load(path))
+    if how == "pipeline":
+        seq = _pipeline_pose(clip, hand)
+        data = {k: getattr(seq, k) for k in ("times_s", "body_world", "body_image",
+                "body_visibility", "hand_world", "hand_image", "hand_score")}  # fmt: skip
+        data["notes"] = np.array(seq.notes)
+    else:
+        data = _hands(_shaken(clip) if how == "photo" else _frames(clip), hand)
+    if path:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(path, **data)
+    return data
+
+
+def still_stretches(
+    image: np.ndarray, window: int = 11, tol: float = 0.03
+) -> list[tuple[int, int]]:
+    """[start, stop) stretches ≥ 1 s where every 2D keypoint's SD over each 0.5 s window is
+    ≤ tol palm lengths (absolute positions: the whole hand still, not only its fingers)."""
+    palm = np.nanmedian(np.linalg.norm(image[:, 9] - image[:, 0], axis=1))
+    m = np.zeros(len(image), bool)
+    for t in range(len(image) - window + 1):
+        w = image[t : t + window]
+        if np.isfinite(w).all() and np.sqrt(w.var(axis=0).sum(axis=1)).max() <= tol * palm:
+            m[t : t + window] = True
+    edges = np.flatnonzero(np.diff(np.r_[0, m.astype(int), 0]))
+    return [(a, b) for a, b in zip(edges[::2], edges[1::2], strict=True) if b - a >= FS]
+
+
+def finger_series(data: dict[str, np.ndarray], fp: FilterParams) -> np.ndarray:
+    """(T, 14) finger angles, raw or filtered (filter_hand and depth_doubts, as the pipeline)."""
+    hw, hi = data["hand_world"], data["hand_image"]
+    ok = np.isfinite(hw).all(axis=(1, 2))
+    if fp.method != "none":
+        hw = filtering.filter_hand(hw, hi, ok, FS, fp)
+    ang = finger_angles(hw)
+    if fp.depth_check:
+        doubt = filtering.depth_doubts(data["hand_world"], hi, fp)
+        for f, name in enumerate(filtering.FINGER_JOINTS):
+            cols = [i for i, n in enumerate(FINGER_ANGLES) if n.startswith(name + "_")]
+            ang[np.ix_(doubt[:, f], np.array(cols))] = np.nan
+    return ang
+
+
+def resting(clips: list[tuple[str, str, str]], cache: Path | None, title: str) -> None:
+    print(f"\n## Resting real hands, {title}")
+    rows: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {"raw": ([], []),
+                                                                  "filtered": ([], [])}  # fmt: skip
+    n_frames = 0
+    for clip, how, hand in clips:
+        data = load(clip, how, hand, cache)
+        if how == "photo":  # never moved: every tracked stretch is still
+            ok = np.isfinite(data["hand_world"]).all(axis=(1, 2))
+            runs = [r for r in filtering.segments(ok, 0) if r[1] - r[0] >= FS]
+        else:
+            runs = still_stretches(data["hand_image"])
+        n_frames += sum(b - a for a, b in runs)
+        worst = []
+        for name, fp in (("raw", UNFILTERED), ("filtered", FilterParams())):
+            ang = finger_series(data, fp)
+            for a, b in runs:
+                rows[name][0].append(np.abs(np.diff(ang[a:b], axis=0)).ravel())
+                rows[name][1].append(np.nanvar(ang[a:b], axis=0))
+            worst.append(max((np.nanstd(ang[a:b], axis=0).max() for a, b in runs), default=np.nan))
+        print(
+            f"  {clip} ({how}, {hand}): still stretches {runs}; largest angle SD "
+            f"{worst[0]:.1f} -> {worst[1]:.1f}"
+        )
+    if not rows["raw"][1]:
+        print("  no still stretch found")
+        return
+    print(f"  {len(rows['raw'][1])} stretches, {n_frames} frames")
+    print(f"  {'angle':12s} {'SD raw':>7s} {'SD filt':>7s}   (pooled over stretches, degrees)")
+    sd = {k: np.sqrt(np.nanmean(np.array(v[1]), axis=0)) for k, v in rows.items()}
+    for i, n in enumerate(FINGER_ANGLES):
+        print(f"  {n:12s} {sd['raw'][i]:7.2f} {sd['filtered'][i]:7.2f}")
+    for k, v in rows.items():
+        print(f"  {k:9s} median frame-to-frame change {np.nanmedian(np.concatenate(v[0])):.2f}°, "
+              f"largest angle SD {sd[k].max():.2f}°")  # fmt: skip
+
+
+def arm_spreads(cache: Path | None) -> None:
+    print("\n## Real arm ranges: p5–p95 spread, degrees (valid frames)")
+    from worker.pipeline.pose.base import PoseSequence
+
+    for clip, how, hand in [c for c in TUNED + HELD_OUT if c[1] == "pipeline"]:
+        d = load(clip, how, hand, cache)
+        seq = PoseSequence(d["times_s"], d["body_world"], d["body_image"], d["body_visibility"],
+                           d["hand_world"], d["hand_image"], d["hand_score"],
+                           tuple(str(x) for x in d["notes"]), hand, "mediapipe", (0, 0))  # type: ignore[arg-type]  # fmt: skip
+        got = [compute_angles(seq, None, params=KinematicsParams(filtering=fp))
+               for fp in (UNFILTERED, FilterParams())]  # fmt: skip
+        both = got[0].valid & got[1].valid  # the same frames before and after
+        out = [{n: np.ptp(np.percentile(a.values[both, ANGLE_NAMES.index(n)], [5, 95]))
+                for n in ("shoulder", "elbow", "wrist")} for a in got]  # fmt: skip
+        print(f"  {clip} {hand} ({both.sum()} frames valid in both; filtered valid "
+              f"{got[1].valid.sum()}, raw {got[0].valid.sum()}): " + ", ".join(
+              f"{n} {out[0][n]:.1f} -> {out[1][n]:.1f}" for n in out[0]))  # fmt: skip
+
+
+def _row(label: str, rng: list[float], peak: list[float], err: list[float]) -> None:
+    print(f"  {label:34s} {rng[0]:9.0%} {rng[1]:6.0%} {peak[0]:11.0%} {peak[1]:6.0%} "
+          f"{err[0]:11.2f} {err[1]:6.2f}")  # fmt: skip
+
+
+def synthetic_motion(depth_noise_m: float) -> None:
+    """Known trajectories through the real pipeline code (tests/skeletons). SYNTHETIC."""
+    from tests.pipeline.test_filtering import _closing, hand_sequence
+    from tests.skeletons import random_angles
+
+    print(f"\n## SYNTHETIC motion, hand depth noise {depth_noise_m * 1000:.1f} mm, body 2 mm "
+          "(range and peak speed vs the known trajectory)")  # fmt: skip
+    rng = np.random.default_rng(11)
+    T = int(8 * FS)
+    t = np.arange(T) / FS
+    print(f"  {'trajectory':34s} {'range raw':>9s} {'filt':>6s} {'peak°/s raw':>11s} {'filt':>6s} "
+          f"{'RMS err raw':>11s} {'filt':>6s}")  # fmt: skip
+    for period in (1.0, 2.0):
+        base = random_angles(rng)
+        pip = np.zeros(T)
+        for start in np.arange(0.3, 8 - period, period):  # close in 0.2 s, open 0.3 s later
+            i = int(start * FS)
+            pip += _closing(T, i, 0.2, 0.0, 50.0) - _closing(T, i + int(0.5 * FS), 0.2, 0.0, 50.0)
+        pip += 10.0
+        elbow = 70 + 30 * np.sin(2 * np.pi * t / period)
+        shoulder = 35 + 12 * np.sin(2 * np.pi * t / period + 1.0)
+        frames = [dict(base, index_pip=float(p), elbow=float(e), shoulder=float(s))
+                  for p, e, s in zip(pip, elbow, shoulder, strict=True)]  # fmt: skip
+        seq = hand_sequence(frames, depth_noise_m, seed=int(period * 10), body_noise_m=0.002)
+        got = [compute_angles(seq, 0.0, params=KinematicsParams(filtering=fp)).values
+               for fp in (UNFILTERED, FilterParams())]  # fmt: skip
+        for name, truth in (("index_pip", pip), ("elbow", elbow), ("shoulder", shoulder)):
+            j = ANGLE_NAMES.index(name)
+            rng_t, peak_t = np.ptp(truth), np.abs(np.diff(truth)).max() * FS
+            r = [np.nanpercentile(g[:, j], 99.5) - np.nanpercentile(g[:, j], 0.5) for g in got]
+            pk = [np.nanmax(np.abs(g[5:, j] - g[:-5, j])) * FS / 5 for g in got]
+            peak_t = np.abs(truth[5:] - truth[:-5]).max() * FS / 5
+            err = [np.sqrt(np.nanmean((g[:, j] - truth) ** 2)) for g in got]
+            _row(
+                f"{name} cycle {period:.0f} s",
+                [x / rng_t for x in r],
+                [x / peak_t for x in pk],
+                err,
+            )
+    # A slow, steady flexion: small 2D steps, the case the 2D stillness gate could mistake.
+    for secs in (1.0, 2.0, 4.0):
+        base = random_angles(rng)
+        pip = 10.0 + _closing(T, int(2 * FS), secs, 0.0, 30.0)
+        frames = [dict(base, index_pip=float(p)) for p in pip]
+        seq = hand_sequence(frames, depth_noise_m, seed=int(secs * 7), body_noise_m=0.002)
+        got = [compute_angles(seq, 0.0, params=KinematicsParams(filtering=fp)).values
+               for fp in (UNFILTERED, FilterParams())]  # fmt: skip
+        j = ANGLE_NAMES.index("index_pip")
+        rng_t = np.ptp(pip)
+        r = [np.nanpercentile(g[:, j], 99.5) - np.nanpercentile(g[:, j], 0.5) for g in got]
+        pk = [np.nanmax(np.abs(g[5:, j] - g[:-5, j])) * FS / 5 for g in got]
+        pk_t = np.abs(pip[5:] - pip[:-5]).max() * FS / 5
+        err = [np.sqrt(np.nanmean((g[:, j] - pip) ** 2)) for g in got]
+        _row(
+            f"index_pip slow 30° in {secs:.0f} s",
+            [x / rng_t for x in r],
+            [x / pk_t for x in pk],
+            err,
+        )
+    print(
+        "  (range = p0.5–p99.5 over the known range; peak = the fastest change over 5 frames"
+        " (0.23 s) over the known one; 100 % = kept)"
+    )
+
+
+def matched_noise() -> float:
+    """Depth noise (m) whose raw resting finger-angle SD matches the real tuned clips' (~3.4°)."""
+    from tests.pipeline.test_filtering import hand_sequence
+    from tests.skeletons import random_angles
+
+    rest = random_angles(np.random.default_rng(4))
+    best, target = 0.001, 3.4
+    for noise in (0.0005, 0.001, 0.0015, 0.002, 0.003):
+        seq = hand_sequence([rest] * 88, noise, seed=1)
+        a = compute_angles(seq, 0.0, params=KinematicsParams(filtering=UNFILTERED))
+        if np.sqrt(np.nanmean(np.nanvar(a.values[:, :14], axis=0))) <= target:
+            best = noise
+    return best
+
+
+def scores() -> None:
+    from worker.pipeline import reference, scoring, synth
+    from worker.pipeline.artifacts import AngleTable
+
+    print("\n## SYNTHETIC scores: held-out healthy (seed 200) and impaired, raw vs filtered")
+
+    def table(seed: int, i: int, fp: FilterParams, cond: str = "healthy", sev: float = 0.0):
+        rec = synth.synthetic_recording(seed, i, cond, sev, duration_s=20.0)
+        a = compute_angles(rec.pose, rec.pitch_deg, params=KinematicsParams(filtering=fp))
+        return rec, AngleTable(a.times_s, a.values, a.valid)
+
+    for name, fp in (("raw", UNFILTERED), ("filtered", FilterParams())):
+        members = [(reference.MemberRecording(r.subject.subject_id, r.recording_id, True), t)
+                   for r, t in (table(100, i, fp) for i in range(12))]  # fmt: skip
+        ref = reference.build_reference(members, version=name, filtering=fp)
+        h = [scoring.score_recording(table(200, i, fp)[1], ref, fp).score or np.nan
+             for i in range(10)]  # fmt: skip
+        print(f"  {name:9s} B {ref.B:.2f}  healthy {min(h):.3f}–{max(h):.3f}  "
+              f"(median {np.median(h):.3f})")  # fmt: skip
+        for cond in synth.CONDITIONS:
+            s = [scoring.score_recording(table(200, 0, fp, cond, sv)[1], ref, fp).score
+                 for sv in (0.3, 0.6, 1.0)]  # fmt: skip
+            print(f"    {cond:24s} " + "  ".join(f"{x:.3f}" for x in s))
+
+
+def timing() -> None:
+    """Filtering's share of a real analysis: pose (MediaPipe, the slow part) vs kinematics."""
+    from worker.pipeline.pose.base import PoseSequence
+
+    clip = "upper_body_thumbs_up_720p.mp4"
+    if not MEDIA.is_dir():
+        return
+    t0 = time.perf_counter()
+    seq: PoseSequence = _pipeline_pose(clip, "right")
+    pose_s = time.perf_counter() - t0
+    out = []
+    for fp in (UNFILTERED, FilterParams()):
+        t0 = time.perf_counter()
+        for _ in range(5):
+            compute_angles(seq, None, params=KinematicsParams(filtering=fp))
+        out.append((time.perf_counter() - t0) / 5)
+    extra = out[1] - out[0]
+    print(
+        f"\n## Time, {clip} ({len(seq)} frames): pose {pose_s:.1f} s, kinematics raw "
+        f"{out[0] * 1000:.0f} ms, filtered {out[1] * 1000:.0f} ms: filtering adds "
+        f"{extra * 1000:.0f} ms = {100 * extra / (pose_s + out[0]):.2f} % of the analysis"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--no-score", action="store_true")
+    ap.add_argument("--cache", type=Path, default=None, help="keep pose results here")
+    args = ap.parse_args()
+    warnings.simplefilter("ignore", RuntimeWarning)
+    print(f"filter settings: {FilterParams().as_dict()}")
+    if MEDIA.is_dir():
+        resting(TUNED, args.cache, "TUNED clips (settings chosen on these)")
+        resting(
+            HELD_OUT, args.cache, "HELD-OUT v1 (not tuned on; seen once, then the gate changed)"
+        )
+        resting(HELD_OUT_FRESH, args.cache, "HELD-OUT v2 (other frames, run once at the end)")
+        arm_spreads(args.cache)
+    else:
+        print(f"no media at {MEDIA}: real-clip tables skipped")
+    synthetic_motion(matched_noise())
+    if not args.no_score:
+        scores()
+    timing()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,172 @@
+"""Temporal filtering and depth checks: known signals in, known answers out."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.skeletons import build_frame, random_angles
+from worker.pipeline import filtering
+from worker.pipeline.filtering import UNFILTERED, FilterParams
+from worker.pipeline.kinematics import ANGLE_NAMES, KinematicsParams, compute_angles
+from worker.pipeline.pose.base import PoseSequence
+
+FS = 22.0
+INDEX_PIP = ANGLE_NAMES.index("index_pip")
+
+
+def hand_sequence(
+    frames: list[dict[str, float]], depth_noise_m: float = 0.0, seed: int = 0, body_noise_m=0.0
+):
+    """A PoseSequence of known angles seen by an orthographic camera (1 mm = 1 px), with noise
+    added to the hand's depth only (the 2D image stays exact, as with MediaPipe's hands) and,
+    optionally, to every body coordinate."""
+    bodies, hands = zip(*(build_frame(a) for a in frames), strict=True)
+    body, hand = np.stack(bodies), np.stack(hands)
+    T = len(frames)
+    rng = np.random.default_rng(seed)
+    image = hand[..., :2] * 1000.0 + 500.0
+    noisy = hand.copy()
+    noisy[:, 1:, 2] += rng.normal(0.0, depth_noise_m, (T, 20))
+    body = body + rng.normal(0.0, body_noise_m, body.shape)
+    noisy[:, 0] = body[:, 5]  # the hand's wrist on the body's (right) wrist
+    return PoseSequence(
+        times_s=np.arange(T) / FS,
+        body_world=body,
+        body_image=body[..., :2] * 1000.0 + 500.0,
+        body_visibility=np.ones((T, 8)),
+        hand_world=noisy,
+        hand_image=image,
+        hand_score=np.ones(T),
+        notes=("",) * T,
+        hand="right",
+        backend="synthetic",
+        image_size=(1920, 1080),
+    )
+
+
+def test_segments_bridge_short_gaps_only() -> None:
+    ok = np.array([1, 1, 0, 1, 0, 0, 0, 1], bool)
+    assert filtering.segments(ok, 1) == [(0, 4), (7, 8)]
+    assert filtering.segments(ok, 3) == [(0, 8)]
+    assert filtering.segments(np.zeros(4, bool), 3) == []
+
+
+def test_hampel_replaces_a_spike_and_leaves_a_smooth_signal() -> None:
+    t = np.arange(60) / FS
+    x = np.stack([np.sin(2 * np.pi * t), np.cos(2 * np.pi * t), 0 * t], axis=1)
+    spiked = x.copy()
+    spiked[30] += [0.0, 0.0, 5.0]  # a jump no hand makes in 1/22 s
+    out = filtering.hampel(spiked, 7, 3.0)
+    np.testing.assert_allclose(out[30], np.median(x[27:34], axis=0), atol=1e-12)
+    assert np.abs(out[30] - x[30]).max() < 0.05
+    np.testing.assert_array_equal(np.delete(out, 30, 0), np.delete(x, 30, 0))
+
+
+def test_lowpass_keeps_movement_and_removes_jitter() -> None:
+    t = np.arange(220) / FS
+    slow, fast = np.sin(2 * np.pi * 1.0 * t), np.sin(2 * np.pi * 9.0 * t)
+    out = filtering.lowpass(np.stack([slow, fast], 1), FS, 6.0, 4)
+    inner = slice(30, -30)
+    assert np.ptp(out[inner, 0]) == pytest.approx(np.ptp(slow[inner]), rel=0.01)
+    assert np.abs(out[inner, 1]).max() < 0.1  # 9 Hz, above the 6 Hz cutoff
+
+
+def test_missing_frames_stay_missing_and_long_gaps_are_not_filtered_across() -> None:
+    x = np.r_[np.zeros(30), np.ones(30)][:, None].repeat(3, 1)
+    ok = np.ones(60, bool)
+    ok[27:33] = False  # 6 frames: more than max_gap, so two separate tracks
+    ok[10:12] = False  # 2 frames: bridged for the filter, NaN in the output
+    out = filtering.smooth(x, ok, FS, FilterParams())
+    assert np.isnan(out[~ok]).all() and np.isfinite(out[ok]).all()
+    # Neither side of the lost track leaks into the other.
+    np.testing.assert_allclose(out[:27][ok[:27]], 0.0, atol=1e-9)
+    np.testing.assert_allclose(out[33:], 1.0, atol=1e-9)
+
+
+def test_resting_hand_with_depth_noise_reads_steady() -> None:
+    rest = dict(random_angles(np.random.default_rng(4)))
+    # 1 mm of depth noise: about the raw scatter of real resting MediaPipe hands (~3-5°).
+    seq = hand_sequence([rest] * 88, depth_noise_m=0.001, seed=1)
+    raw = compute_angles(seq, 0.0, params=KinematicsParams(filtering=UNFILTERED))
+    got = compute_angles(seq, 0.0)
+    fingers = slice(0, 14)
+    raw_sd = np.nanstd(raw.values[:, fingers], axis=0)
+    sd = np.nanstd(got.values[:, fingers], axis=0)
+    assert raw_sd.max() > 4.0  # the noise is real...
+    assert (sd <= 0.5 * raw_sd).all() and sd.max() < 2.5  # ...and the still 2D hand removes it
+    assert np.median(np.abs(np.diff(got.values[:, fingers], axis=0))) < 0.1
+    noise = got.filtering["noise_deg"]
+    assert set(noise) == set(ANGLE_NAMES)
+    assert noise["index_dip"] == pytest.approx(raw_sd[2], rel=0.4)
+    assert noise["elbow"] < 0.1  # the arm had no noise
+
+
+def _closing(T: int, start: int, duration_s: float, lo: float, hi: float) -> np.ndarray:
+    """Angle going lo -> hi with a raised-cosine profile over duration_s, from frame start."""
+    t = (np.arange(T) - start) / FS
+    u = np.clip(t / duration_s, 0.0, 1.0)
+    return lo + (hi - lo) * 0.5 * (1 - np.cos(np.pi * u))
+
+
+@pytest.mark.parametrize(("start", "duration_s", "lo", "hi"), [(30, 0.2, 10.0, 60.0),
+                                                             (20, 1.0, 10.0, 40.0),
+                                                             (20, 2.0, 10.0, 40.0)])  # fmt: skip
+def test_finger_movement_keeps_its_range_and_peak_speed(
+    start: int, duration_s: float, lo: float, hi: float
+) -> None:
+    # A 0.2 s grasp (BBT speed) and slow 1-2 s flexions, which move little in this camera's
+    # 2D (the finger curls towards it), so the stillness gate must not take them for rest.
+    T = 88
+    base = dict(random_angles(np.random.default_rng(5)))
+    pip = _closing(T, start, duration_s, lo, hi)
+    frames = [dict(base, index_pip=float(p)) for p in pip]
+    got = compute_angles(hand_sequence(frames), 0.0).values[:, INDEX_PIP]
+    assert np.ptp(got) == pytest.approx(np.ptp(pip), rel=0.10)
+    peak = np.abs(np.diff(pip)).max() * FS
+    assert np.abs(np.diff(got)).max() * FS == pytest.approx(peak, rel=0.10)
+
+
+def test_interpolated_frames_are_not_measured() -> None:
+    rest = random_angles(np.random.default_rng(6))
+    seq = hand_sequence([rest] * 30)
+    notes = list(seq.notes)
+    notes[12] = "hand interpolated through occlusion"
+    seq = PoseSequence(**{**seq.__dict__, "notes": tuple(notes)})
+    got = compute_angles(seq, 0.0)
+    assert not got.valid[12] and np.isnan(got.values[12]).all()
+    assert got.valid[[11, 13]].all()
+    assert got.filtering["not_measured_frames"] == 1
+
+
+def test_a_finger_whose_3d_contradicts_the_2d_is_not_scored() -> None:
+    rest = random_angles(np.random.default_rng(7))
+    seq = hand_sequence([rest] * 30)
+    # Frame 5: the index finger's 3D model points its distal bones the other way in x, y.
+    seq.hand_world[5, 6:9, :2] = 2 * seq.hand_world[5, 5, :2] - seq.hand_world[5, 6:9, :2]
+    doubts = filtering.depth_doubts(seq.hand_world, seq.hand_image, FilterParams())
+    assert doubts[5, list(filtering.FINGER_JOINTS).index("index")]
+    assert doubts.sum() == 1
+    got = compute_angles(seq, 0.0)
+    assert not got.valid[5] and np.isnan(got.values[5, :3]).all()
+    assert np.isfinite(got.values[5, 3:]).all()  # the other fingers are kept
+    assert got.filtering["doubtful_frames"] == 1
+
+
+def test_noise_figure_is_the_robust_sd_of_the_residual() -> None:
+    rng = np.random.default_rng(8)
+    clean = np.zeros((4000, 2))
+    raw = clean + rng.normal(0.0, [1.0, 3.0], (4000, 2))
+    out = filtering.noise_deg(raw, clean, ("a", "b"))
+    assert out["a"] == pytest.approx(1.0, rel=0.05) and out["b"] == pytest.approx(3.0, rel=0.05)
+
+
+def test_settings_round_trip_and_old_summaries_read_as_unfiltered() -> None:
+    p = FilterParams(cutoff_hz=5.0)
+    assert filtering.settings_from({**p.as_dict(), "noise_deg": {}}) == p
+    assert filtering.settings_of({"angles": {}}) == UNFILTERED
+    assert filtering.settings_of({"filtering": p.as_dict()}) == p
+    with pytest.raises(ValueError):
+        FilterParams(method="kalman")
+    with pytest.raises(ValueError):
+        FilterParams(still_cutoff_hz=8.0)

@@ -1,0 +1,362 @@
+"""Stage 4a, temporal filtering of the keypoints before the angles (issue 14).
+
+MediaPipe's 2D hand keypoints are steady on a resting hand, its 3D depth is not: finger angles
+computed frame by frame wander by several degrees. The whole recording is available, so the
+filtering is offline and zero-phase, per tracked segment of each keypoint series:
+
+1. **Hampel** outlier rejection (a sample further than ``hampel_sigmas`` robust SDs from its
+   window's median is replaced by that median);
+2. gaps of at most ``max_gap`` frames are bridged by linear interpolation (before 1) so the
+   filter can run through them; longer gaps split the series (never filtered across a lost
+   track), and every bridged frame is NaN again afterwards (never invented);
+3. a zero-phase Butterworth low-pass (``cutoff_hz``, ``scipy.signal.filtfilt``) everywhere;
+4. where the **2D** finger is static (its image keypoints, relative to the wrist, spread and
+   drift less than a few percent of the palm over ``still_window`` frames, ``still_frames``),
+   its 3D keypoints get a much lower cutoff (``still_cutoff_hz``), run on that still stretch
+   alone so no movement leaks in. The 2D evidence says nothing moved; what remains in 3D is
+   depth noise.
+
+``depth_doubts`` marks fingers whose 3D model contradicts the 2D image (a bone pointing the other
+way in the image, a projected length that does not fit, a bone length jumping): their angles are
+not scored on that frame. Settings live in ``FilterParams`` (written to summary.json and stored
+in every reference).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numpy as np
+from scipy.signal import butter, filtfilt
+
+from worker.pipeline.pose.base import HAND_JOINTS
+
+# Joints of each finger in HAND_JOINTS order (the wrist, 0, is the hand's origin).
+FINGER_JOINTS: dict[str, tuple[int, ...]] = {
+    finger: tuple(i for i, name in enumerate(HAND_JOINTS) if name.startswith(finger + "_"))
+    for finger in ("thumb", "index", "middle", "ring", "little")
+}
+# Bones checked against the 2D image, per finger: (parent, child) joint pairs.
+FINGER_BONES: dict[str, tuple[tuple[int, int], ...]] = {
+    f: tuple(zip((0, *j[:-1]) if f != "thumb" else j[:-1], j[1:] if f == "thumb" else j,
+                 strict=True))
+    for f, j in FINGER_JOINTS.items()
+}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class FilterParams:
+    """How keypoints are filtered before the angles; stored in summary.json and references.
+
+    Attributes:
+        method: "gated-butterworth" or "none" (raw per-frame angles).
+        cutoff_hz: Butterworth cutoff everywhere (keeps a 0.2 s finger closure's peak speed).
+        order: Butterworth order (filtfilt doubles it, zero phase).
+        still_cutoff_hz: cutoff on stretches where the 2D finger is static.
+        still_window: frames over which 2D stillness is judged (odd).
+        still_tolerance: 2D stillness: every joint's SD over the window (relative to the
+            wrist) at most this fraction of the palm length (wrist to middle MCP, in the image).
+        still_drift: ... and its drift across the window at most this fraction, or
+            ``still_drift_px`` pixels where that is more (``still_frames``).
+        still_drift_px: see still_drift.
+        hampel_window: frames in the outlier window (odd); hampel_sigmas: robust SDs allowed.
+        max_gap: longest run of missing frames bridged inside a track, frames.
+        depth_check: mark fingers whose 3D disagrees with the 2D (``depth_doubts``).
+        max_bone_change: a bone whose 3D length differs from its recording median by more than
+            this fraction is doubtful.
+        min_judged: a bone's direction is compared between 2D and 3D only where it is at least
+            this many palm lengths long in both (shorter = pointing at the camera).
+    """
+
+    method: str = "gated-butterworth"
+    cutoff_hz: float = 6.0
+    order: int = 4
+    still_cutoff_hz: float = 0.5
+    still_window: int = 9
+    still_tolerance: float = 0.05
+    still_drift: float = 0.02
+    still_drift_px: float = 2.0
+    hampel_window: int = 7
+    hampel_sigmas: float = 3.0
+    max_gap: int = 3
+    depth_check: bool = True
+    max_bone_change: float = 0.5
+    min_judged: float = 0.3
+
+    def __post_init__(self) -> None:
+        if self.method not in ("gated-butterworth", "none"):
+            raise ValueError(f"unknown filtering method {self.method!r}")
+        if self.hampel_window % 2 == 0 or self.still_window % 2 == 0:
+            raise ValueError("hampel_window and still_window must be odd")
+        if not (0 < self.still_cutoff_hz <= self.cutoff_hz):
+            raise ValueError("need 0 < still_cutoff_hz <= cutoff_hz")
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+UNFILTERED = FilterParams(method="none", depth_check=False)
+
+
+def settings_from(block: Mapping[str, Any]) -> FilterParams:
+    """The FilterParams in a settings dict or a summary.json "filtering" block (other keys,
+    such as "noise_deg", ignored)."""
+    names = {f.name for f in fields(FilterParams)}
+    return FilterParams(**{k: v for k, v in block.items() if k in names})
+
+
+def settings_of(summary: Mapping[str, Any]) -> FilterParams:
+    """The filter settings a recording's angles were computed with, from its summary.json.
+
+    A summary without a "filtering" block was written before filtering existed: UNFILTERED.
+    """
+    block = summary.get("filtering")
+    return UNFILTERED if not block else settings_from(block)
+
+
+def segments(ok: np.ndarray, max_gap: int) -> list[tuple[int, int]]:
+    """[start, stop) runs of ``ok`` frames, gaps of at most ``max_gap`` frames bridged.
+
+    Example: ``segments(np.array([1, 1, 0, 1, 0, 0, 0, 1], bool), 1) == [(0, 4), (7, 8)]``.
+    """
+    idx = np.flatnonzero(ok)
+    if idx.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(idx) > max_gap + 1)
+    starts = np.r_[idx[0], idx[breaks + 1]]
+    stops = np.r_[idx[breaks], idx[-1]] + 1
+    return [(int(a), int(b)) for a, b in zip(starts, stops, strict=True)]
+
+
+def hampel(x: np.ndarray, window: int, sigmas: float, dim: int = 3) -> np.ndarray:
+    """Replace outlying points of ``x`` (T, J·dim) by their window's median point.
+
+    Each point (``dim`` consecutive columns) is judged as a whole, so a point is never half
+    replaced: an outlier lies further than ``sigmas`` robust SDs from its window's median point.
+    The robust SD is the window's own (1.4826 × median distance to the median point), floored
+    at the series' median of it: a video that repeats frames makes a window's own ~0.
+    NaN rows are ignored and stay NaN.
+    """
+    import warnings
+
+    T = len(x)
+    pts = x.reshape(T, -1, dim)
+    half = window // 2
+    pad = np.pad(pts, ((half, half), (0, 0), (0, 0)), mode="edge")
+    win = np.lib.stride_tricks.sliding_window_view(pad, window, axis=0)  # (T, J, dim, window)
+    median = np.median if np.isfinite(x).all() else np.nanmedian  # the first is ~10× faster
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows
+        med = median(win, axis=-1)  # (T, J, dim)
+        spread = np.linalg.norm(win - med[..., None], axis=2)  # (T, J, window)
+        local = 1.4826 * median(spread, axis=-1)  # (T, J)
+        scale = np.maximum(local, np.nanmedian(local, axis=0))
+    bad = np.linalg.norm(pts - med, axis=-1) > sigmas * np.maximum(scale, 1e-12)
+    out = pts.copy()
+    out[bad] = med[bad]
+    return out.reshape(x.shape)
+
+
+def _interpolate(x: np.ndarray) -> np.ndarray:
+    """Fill NaN rows of ``x`` (T, D) linearly between finite rows (edges held)."""
+    ok = np.isfinite(x).all(axis=1)
+    if ok.all() or not ok.any():
+        return x
+    t = np.arange(len(x))
+    return np.stack([np.interp(t, t[ok], x[ok, d]) for d in range(x.shape[1])], axis=1)
+
+
+def lowpass(x: np.ndarray, fs: float, cutoff_hz: float, order: int) -> np.ndarray:
+    """Zero-phase Butterworth low-pass of ``x`` (T, D) sampled at ``fs`` Hz (no NaN allowed).
+
+    Series too short for the filter's padding come back unchanged.
+    """
+    wn = min(cutoff_hz / (0.5 * fs), 0.99)
+    b, a = butter(order, wn)
+    padlen = 3 * max(len(a), len(b))
+    if len(x) <= padlen:
+        if len(x) <= 2 * order:
+            return x
+        padlen = len(x) - 1
+    return np.asarray(filtfilt(b, a, x, axis=0, padlen=padlen))
+
+
+def still_frames(
+    image: np.ndarray,
+    joints: tuple[int, ...],
+    window: int,
+    tol: float,
+    drift_tol: float,
+    drift_px: float,
+) -> np.ndarray:
+    """(T,) bool: the 2D finger is static around this frame.
+
+    Args:
+        image: (T, 21, 2) px hand keypoints (NaN where absent).
+        joints: the finger's joint indices; positions are taken relative to the wrist.
+        window: frames per judgement (odd).
+        tol: allowed SD of each joint over the window, a fraction of the palm length (wrist to
+            middle MCP); drift_tol: allowed drift (mean of the window's last third minus mean
+            of its first third), same unit: steady movement drifts before its SD grows;
+            drift_px: but never less than this many pixels: a small hand's 2D wanders by a
+            larger share of its size, a large hand's 2D resolves slow movement finely; nor
+            less than 4× the drift the recording's own 2D jitter gives (σ from second
+            differences of the positions, white jitter σ giving σ√6): a movement smaller than
+            the 2D noise cannot be seen in 2D anyway.
+
+    Judged on the window centred on each frame, not "any window holding it": a window that only
+    grazes a fast movement has a small SD, and would call the movement still.
+    """
+    T = len(image)
+    out = np.zeros(T, dtype=bool)
+    if window > T:
+        return out
+    rel = image[:, list(joints)] - image[:, :1]  # (T, J, 2)
+    palm = np.linalg.norm(image[:, 9] - image[:, 0], axis=-1)
+    win = np.lib.stride_tricks.sliding_window_view(rel, window, axis=0)  # (T-w+1, J, 2, w)
+    sd = np.sqrt(win.var(axis=-1).sum(axis=-1)).max(axis=-1)  # (T-w+1,) px
+    third = max(1, window // 3)
+    drift = win[..., -third:].mean(-1) - win[..., :third].mean(-1)  # (T-w+1, J, 2)
+    moved = np.linalg.norm(drift, axis=-1).max(axis=-1)  # px
+    size = np.median(np.lib.stride_tricks.sliding_window_view(palm, window), axis=-1)
+    half = window // 2
+    d2 = rel[2:] - 2 * rel[1:-1] + rel[:-2]
+    d2 = d2[np.isfinite(d2)]
+    jitter = 1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / np.sqrt(6) if d2.size else 0.0
+    noise_drift = 4.0 * jitter * np.sqrt(2.0 / third) * np.sqrt(2.0)  # the norm of 2 axes
+    noise_sd = 4.0 * jitter * np.sqrt(2.0)
+    calm = (sd <= np.maximum(tol * size, noise_sd)) & (
+        moved <= np.maximum(drift_tol * size, max(drift_px, noise_drift))
+    )
+    out[half : T - half] = calm & (size > 0)  # NaN anywhere in a window compares False
+    return out
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(np.int8), 0]))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
+def smooth(
+    x: np.ndarray,
+    ok: np.ndarray,
+    fs: float,
+    params: FilterParams,
+    still: np.ndarray | None = None,
+) -> np.ndarray:
+    """Filter one keypoint series; frames not ``ok`` come back NaN.
+
+    Args:
+        x: (T, D) coordinates, metres; ok: (T,) bool, frames measured; fs: frames per second.
+        params: the settings; still: (T,) bool, frames where the 2D evidence says the points are
+            static (they get ``still_cutoff_hz``), or None.
+
+    Returns:
+        (T, D) filtered; NaN wherever ``ok`` is False.
+    """
+    x = np.asarray(x, dtype=float)
+    out = np.full_like(x, np.nan)
+    ok = ok & np.isfinite(x).all(axis=1)
+    ramp = params.still_window // 2
+    for a, b in segments(ok, params.max_gap):
+        seg = _interpolate(np.where(ok[a:b, None], x[a:b], np.nan))
+        seg = hampel(seg, params.hampel_window, params.hampel_sigmas)
+        y = lowpass(seg, fs, params.cutoff_hz, params.order)
+        if still is not None:
+            for s, e in _runs(still[a:b]):
+                if e - s < params.still_window:
+                    continue
+                slow = lowpass(seg[s:e], fs, params.still_cutoff_hz, 2)
+                # Ease in and out over half a window, so the joins do not jump.
+                w = np.minimum(1.0, np.minimum(np.arange(1, e - s + 1), np.arange(e - s, 0, -1))
+                               / (ramp + 1))[:, None]  # fmt: skip
+                y[s:e] = w * slow + (1 - w) * y[s:e]
+        out[a:b] = y
+    out[~ok] = np.nan
+    return out
+
+
+def filter_hand(
+    hand: np.ndarray, image: np.ndarray, ok: np.ndarray, fs: float, params: FilterParams
+) -> np.ndarray:
+    """Filter the 21 hand keypoints relative to the wrist, finger by finger (2D-gated).
+
+    Args:
+        hand: (T, 21, 3) metres; image: (T, 21, 2) px; ok: (T,) bool frames measured.
+
+    Returns:
+        (T, 21, 3) wrist-relative filtered keypoints (wrist row zero); NaN where not ``ok``.
+    """
+    rel = hand - hand[:, :1]
+    out = np.zeros_like(rel)
+    out[~ok] = np.nan
+    for joints in FINGER_JOINTS.values():
+        still = still_frames(
+            image,
+            joints,
+            params.still_window,
+            params.still_tolerance,
+            params.still_drift,
+            params.still_drift_px,
+        )
+        flat = rel[:, list(joints)].reshape(len(rel), -1)
+        out[:, list(joints)] = smooth(flat, ok, fs, params, still).reshape(len(rel), -1, 3)
+    return out
+
+
+def depth_doubts(hand: np.ndarray, image: np.ndarray, params: FilterParams) -> np.ndarray:
+    """Fingers whose 3D model disagrees with the 2D image, per frame.
+
+    Args:
+        hand: (T, 21, 3) metres, camera-aligned axes (x right, y down, as the image);
+            image: (T, 21, 2) px.
+
+    Returns:
+        (T, 5) bool in FINGER_JOINTS order: True = doubtful. A finger is doubtful when one of
+        its bones (a) points the other way in the image than its 3D model's projection does
+        (both at least ``min_judged`` palm lengths long, so neither is pointing at the camera),
+        or (b) has a 3D length more than ``max_bone_change`` away from its median over the
+        recording (the model's depth for it jumped).
+    """
+    import warnings
+
+    T = len(hand)
+    out = np.zeros((T, len(FINGER_BONES)), dtype=bool)
+    if T == 0:
+        return out
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # frames without a hand: all NaN
+        palm3 = np.linalg.norm(hand[:, 9] - hand[:, 0], axis=-1)
+        palm2 = np.linalg.norm(image[:, 9] - image[:, 0], axis=-1)
+        for f, bones in enumerate(FINGER_BONES.values()):
+            for p, c in bones:
+                v3 = (hand[:, c] - hand[:, p])[:, :2]
+                v2 = image[:, c] - image[:, p]
+                n3, n2 = np.linalg.norm(v3, axis=-1), np.linalg.norm(v2, axis=-1)
+                judged = (n3 > params.min_judged * palm3) & (n2 > params.min_judged * palm2)
+                flipped = judged & ((v3 * v2).sum(-1) < 0)
+                length = np.linalg.norm(hand[:, c] - hand[:, p], axis=-1)
+                jump = np.abs(length / np.nanmedian(length) - 1) > params.max_bone_change
+                out[:, f] |= flipped | (jump & np.isfinite(length))
+    return out
+
+
+def noise_deg(raw: np.ndarray, filtered: np.ndarray, names: tuple[str, ...]) -> dict[str, float]:
+    """Per-angle noise figure: robust SD (1.4826 × MAD) of raw − filtered angles, degrees.
+
+    Args:
+        raw, filtered: (T, A) degrees (rows where either is NaN are ignored); names: A names.
+
+    Returns:
+        {name: degrees}; NaN where no frame has both.
+    """
+    resid = np.asarray(raw, dtype=float) - np.asarray(filtered, dtype=float)
+    out: dict[str, float] = {}
+    for i, name in enumerate(names):
+        r = resid[:, i][np.isfinite(resid[:, i])]
+        out[name] = (
+            float(round(1.4826 * np.median(np.abs(r - np.median(r))), 2)) if r.size else np.nan
+        )
+    return out
