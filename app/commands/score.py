@@ -24,13 +24,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from worker.pipeline.artifacts import SUMMARY_JSON, read_angles, read_summary
     from worker.pipeline.reference import load_reference
-    from worker.pipeline.scoring import score_recording
+    from worker.pipeline.scoring import score_folder
 
     if not args.analysis_dir.is_dir():
         raise FileNotFoundError(f"No analysis folder at {args.analysis_dir}.")
     ref = load_reference(args.reference)
     table = read_angles(args.analysis_dir)
-    result = score_recording(table, ref)
+    result = score_folder(args.analysis_dir, ref)  # recomputes angles with the ref's filter
     out = result.as_dict()
     if (args.analysis_dir / SUMMARY_JSON).is_file():
         out["synthetic_recording"] = bool(read_summary(args.analysis_dir).get("synthetic", False))

@@ -7,7 +7,9 @@ tempo) and per-cycle jitter (``movement``); impaired variants edit that movement
 (``conditions``); 3D body and hand keypoints follow by forward kinematics (``skeleton``), get
 pose-estimator-like noise and tracking dropouts, are seen by a camera pitched down by a random
 angle, and then go through the SAME code as real pose output (``kinematics.compute_angles``;
-``recording``) and the same writers as ``bbt analyze`` (``writer``).
+``recording``) and the same writers as ``bbt analyze`` (``writer``). Each recording keeps the
+truth its generator used (``SyntheticRecording.truth``, summary.json ``truth``: transports and
+every attempt's phase boundaries) for checking ``worker.pipeline.movement``.
 """
 
 from worker.pipeline.synth.conditions import CONDITIONS, HEALTHY, Condition

@@ -3,7 +3,8 @@
 Each condition edits a subject's ``MovementPlan`` with a severity knob s (0 = healthy,
 1 = marked; larger values extrapolate). ``slow_cycles`` changes only the tempo: the score is
 frame-wise and carries no timing (paper §3.2: the BBT count already measures speed), so it is
-expected to stay near healthy.
+expected to stay near healthy. ``jerky_movement`` and ``failed_grasps`` are for the movement
+analysis (``worker.pipeline.movement``): smoothness and the block count have something to find.
 """
 
 from __future__ import annotations
@@ -47,6 +48,16 @@ def _slow_cycles(p: MovementPlan, s: float) -> None:
     p.hold_s = 0.6 * s
 
 
+def _jerky_movement(p: MovementPlan, s: float) -> None:
+    p.period_s *= 1.0 + 0.5 * s
+    p.jerk_deg = 6.0 * s
+
+
+def _failed_grasps(p: MovementPlan, s: float) -> None:
+    p.period_s *= 1.0 + 0.3 * s
+    p.fail_rate = min(0.6, 0.35 * s)
+
+
 @dataclass(frozen=True)
 class Condition:
     """An impaired variant: what it models and how severity s changes a subject's movement."""
@@ -73,6 +84,17 @@ CONDITIONS: dict[str, Condition] = {
     "slow_cycles": Condition(
         "slower cycles with pauses, same postures (the frame-wise score should stay healthy)",
         _slow_cycles,
+        changes_posture=False,
+    ),
+    "jerky_movement": Condition(
+        "slower, jerky movement: 2-6 Hz corrective submovements of the arm (SPARC drops)",
+        _jerky_movement,
+        changes_posture=False,  # a few degrees of wobble: a timing feature, not a posture
+    ),
+    "failed_grasps": Condition(
+        "some grasps fail (35 % at s=1): the block drops over the start compartment and the "
+        "hand tries again, so fewer blocks cross than attempts are made",
+        _failed_grasps,
         changes_posture=False,
     ),
 }

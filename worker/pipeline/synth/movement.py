@@ -97,6 +97,10 @@ class MovementPlan:
         keys: (K, 8) keyframe values, PHASES × CHANNELS, degrees (grips 0..1).
         finger_open, finger_closed: (14,) finger flexion with the hand open / closed, degrees.
         period_s: seconds per cycle; hold_s: pause before the grasp and the release, seconds.
+        jerk_deg: amplitude (degrees) of 2-6 Hz submovements added to the arm channels while
+            the hand moves (jerky movement; 0 = smooth).
+        fail_rate: fraction of attempts whose grasp fails: the hand closes, lifts a little and
+            opens again over the start compartment (the block drops), then tries again.
     """
 
     keys: np.ndarray
@@ -104,6 +108,24 @@ class MovementPlan:
     finger_closed: np.ndarray
     period_s: float
     hold_s: float = 0.0
+    jerk_deg: float = 0.0
+    fail_rate: float = 0.0
+
+
+@dataclass(frozen=True)
+class CycleKnots:
+    """When one generated attempt passed its keyframes (the truth behind ``bbt synth``).
+
+    Attributes:
+        times_s: (K,) seconds of the PHASES keyframes (after any hold): 0 start above the near
+            compartment, 1 the hand starts closing, 2 closed on the block, 3 starts opening,
+            4 fully open over the far compartment, 5 on the way back. A failed attempt has
+            keyframes 0-4 only, all over the near compartment.
+        failed: the grasp failed (no block crossed the partition).
+    """
+
+    times_s: tuple[float, ...]
+    failed: bool = False
 
 
 def healthy_plan(subject: Subject) -> MovementPlan:
@@ -116,16 +138,40 @@ def healthy_plan(subject: Subject) -> MovementPlan:
     )
 
 
+def _failed_keys(keys: np.ndarray) -> np.ndarray:
+    """Keyframes 0-4 of a failed attempt: the hand closes on the block, lifts it a little
+    where it is and opens again (the block drops back), without moving across."""
+    fail = keys[:5].copy()
+    fail[3] = keys[2]
+    fail[3, CHANNEL["shoulder"]] += 4.0  # a small lift
+    fail[4] = fail[3]
+    for grip in ("pinch", "curl"):
+        fail[4, CHANNEL[grip]] = keys[4, CHANNEL[grip]]  # opens: the block drops
+    return fail
+
+
+def _submovements(times: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(T, 4) unit-amplitude 2-6 Hz wobble for shoulder, plane, elbow and wrist: the
+    corrective submovements of a jerky, poorly coordinated movement."""
+    out = np.zeros((len(times), 4))
+    for k in range(4):
+        for _ in range(3):
+            f, phase = rng.uniform(2.0, 6.0), rng.uniform(0.0, 2 * np.pi)
+            out[:, k] += np.sin(2 * np.pi * f * times + phase) / 3.0
+    return out
+
+
 def drive_angles(
     plan: MovementPlan, duration_s: float, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[CycleKnots]]:
     """Sample the keyframed cycle at 22 fps, with per-cycle tempo and keyframe jitter.
 
     Args:
         plan: the movement; duration_s: seconds; rng: the recording's generator.
 
     Returns:
-        times (T,) s, channels (T, 8) in CHANNELS order, finger (T, 14) degrees.
+        times (T,) s, channels (T, 8) in CHANNELS order, finger (T, 14) degrees, and the
+        keyframe times of every attempt (``CycleKnots``, including those cut by the ends).
     """
     from scipy.interpolate import PchipInterpolator
 
@@ -133,24 +179,40 @@ def drive_angles(
     times = np.arange(n) / FPS
     knots_t: list[float] = []
     knots_v: list[np.ndarray] = []
+    cycles: list[CycleKnots] = []
     t = -rng.uniform(0.0, plan.period_s)  # start anywhere in a cycle
     jitter_sd = np.array([1.5, 0.5, 2.5, 3.0, 3.0, 2.5, 0.04, 0.04])
+    # Failed grasps draw from their own generator, so the other attempts stay as they were.
+    fail_rng = np.random.default_rng(rng.integers(2**32)) if plan.fail_rate else None
     while t < duration_s + plan.period_s:
         period = plan.period_s * rng.uniform(0.9, 1.1)
         keys = plan.keys + rng.normal(0.0, 1.0, plan.keys.shape) * jitter_sd
+        failed = fail_rng is not None and fail_rng.random() < plan.fail_rate
+        if failed:
+            keys = _failed_keys(keys)
         extra = 0.0
-        for j, ph in enumerate(PHASES):
+        cycle_t: list[float] = []
+        for j, ph in enumerate(PHASES[: len(keys)]):
             knots_t.append(t + ph * period + extra)
             knots_v.append(keys[j])
+            if j != 1:
+                cycle_t.append(knots_t[-1])  # fully open (4) is before the hold after it
             if plan.hold_s and j in (1, 4):  # hesitate before grasping and before releasing
                 extra += plan.hold_s
                 knots_t.append(t + ph * period + extra)
                 knots_v.append(keys[j])
-        t += period + extra
+            if j == 1:
+                cycle_t.append(knots_t[-1])  # the hand starts closing after the hold
+        cycles.append(CycleKnots(tuple(cycle_t), failed))
+        # A failed attempt is over once the hand has opened: the next one starts sooner.
+        t += (PHASES[4] + 0.1 if failed else 1.0) * period + extra
     channels = PchipInterpolator(np.array(knots_t), np.array(knots_v), axis=0)(times)
+    if plan.jerk_deg:
+        arm = [CHANNEL[c] for c in ("shoulder", "plane", "elbow", "wrist")]
+        channels[:, arm] += plan.jerk_deg * _submovements(times, rng)
     pinch = np.clip(channels[:, CHANNEL["pinch"]], 0.0, 1.0)[:, None]
     curl = np.clip(channels[:, CHANNEL["curl"]], 0.0, 1.0)[:, None]
     grip = PINCH_WEIGHT * pinch + (1.0 - PINCH_WEIGHT) * curl
     finger = plan.finger_open + grip * (plan.finger_closed - plan.finger_open)
     finger = np.clip(finger + rng.normal(0.0, 0.5, finger.shape), 0.0, 160.0)
-    return times, channels, finger
+    return times, channels, finger, cycles

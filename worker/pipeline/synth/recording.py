@@ -9,7 +9,8 @@ real pose output (``kinematics.compute_angles``). Camera frame: OpenCV axes,
 from __future__ import annotations
 
 import zlib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -18,7 +19,8 @@ from worker.pipeline.camera import camera_to_world
 from worker.pipeline.kinematics import Angles, compute_angles
 from worker.pipeline.pose.base import BODY_INDEX, J_BODY, Hand, PoseSequence
 from worker.pipeline.synth.conditions import HEALTHY, movement_plan
-from worker.pipeline.synth.movement import Subject, drive_angles, make_subject
+from worker.pipeline.synth.movement import FPS as FPS_SYNTH
+from worker.pipeline.synth.movement import CycleKnots, Subject, drive_angles, make_subject
 from worker.pipeline.synth.skeleton import forward_kinematics, mirror
 
 GENERATOR = "bbt-synth/1"
@@ -39,6 +41,9 @@ class SyntheticRecording:
         angles: ``compute_angles`` output; pitch_deg: the simulated camera pitch.
         drive: (T, 8) the driving channels (``movement.CHANNEL`` names the columns);
         drive_finger: (T, 14) the driving finger angles, degrees.
+        truth: what the generator did, for checking the movement analysis (``movement_truth``;
+            ``box``: where the simulated box's partition is, ``synthetic_box``).
+        box_corners_px: (4, 2) the simulated box's top rim in the image, pixels.
     """
 
     subject: Subject
@@ -51,6 +56,8 @@ class SyntheticRecording:
     pitch_deg: float
     drive: np.ndarray
     drive_finger: np.ndarray
+    truth: dict[str, Any] = field(default_factory=dict)
+    box_corners_px: np.ndarray | None = None
 
     def table(self) -> AngleTable:
         """The angles as ``artifacts.read_angles`` would return them."""
@@ -59,6 +66,71 @@ class SyntheticRecording:
 
 def _sev_tag(severity: float) -> str:
     return f"{severity:g}".replace(".", "p")
+
+
+TRUTH_BOUNDARIES = ("start_s", "grasp_start_s", "grasp_end_s", "release_start_s",
+                    "release_end_s", "end_s")  # fmt: skip
+
+
+def movement_truth(knots: list[CycleKnots], duration_s: float) -> dict[str, Any]:
+    """The generated cycles as the movement analysis reports them (``worker.pipeline.movement``).
+
+    Each attempt's boundaries are its keyframes: start = the pause above the near compartment
+    (keyframe 0), grasp = the hand closing (1 -> 2), release = the hand opening (3 -> 4), end =
+    the next attempt's start. ``transports`` counts the attempts that carried a block across
+    and whose grasp and release both lie inside the recording.
+    """
+    cycles = []
+    for n, k in enumerate(knots):
+        end = knots[n + 1].times_s[0] if n + 1 < len(knots) else k.times_s[4] + 0.25
+        bounds = (*k.times_s[:5], end)
+        if bounds[-1] <= 0 or bounds[0] >= duration_s:
+            continue
+        cycles.append({
+            **{name: round(b, 4) for name, b in zip(TRUTH_BOUNDARIES, bounds, strict=True)},
+            "completed": not k.failed,
+            "inside": bool(k.times_s[1] >= 0 and k.times_s[4] <= duration_s),
+        })  # fmt: skip
+    return {
+        "transports": sum(c["completed"] and c["inside"] for c in cycles),
+        "attempts": sum(c["inside"] for c in cycles),
+        "cycles": cycles,
+    }
+
+
+BOX_LENGTH_M, BOX_DEPTH_M, RIM_M, PARTITION_M = 0.537, 0.254, 0.085, 0.152  # Mathiowetz 1985
+
+
+def synthetic_box(
+    hand: np.ndarray, times: np.ndarray, knots: list[CycleKnots]
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """Where the simulated box stands: the partition midway between where the hand closes and
+    where it has opened again (median over the transports), the floor 2 cm below the palm at
+    the grasp, the box centred on the palm's depth there.
+
+    Args:
+        hand: (T, 21, 3) noise-free world keypoints; times: (T,) s; knots: the attempts.
+
+    Returns:
+        (4, 3) world corners of the top rim, and the truth: partition x, partition top y
+        (metres, world frame: y down).
+    """
+    palm = hand[:, [0, 5, 9, 13, 17]].mean(axis=1)
+    at = lambda s: palm[int(np.clip(round(s * FPS_SYNTH), 0, len(times) - 1))]  # noqa: E731
+    done = [k for k in knots if not k.failed and k.times_s[2] >= 0 and k.times_s[4] <= times[-1]]
+    grasp = np.array([at(k.times_s[2]) for k in done]) if done else palm[:1]
+    release = np.array([at(k.times_s[4]) for k in done]) if done else palm[:1]
+    x = float(np.median(0.5 * (grasp[:, 0] + release[:, 0])))
+    floor = float(np.median(grasp[:, 1])) + 0.02
+    z = float(np.median(grasp[:, 2]))
+    rim = floor - RIM_M
+    hx, hz = BOX_LENGTH_M / 2, BOX_DEPTH_M / 2
+    corners = np.array([[x - hx, rim, z - hz], [x + hx, rim, z - hz], [x + hx, rim, z + hz],
+                        [x - hx, rim, z + hz]])  # fmt: skip
+    return corners, {
+        "partition_x_m": round(x, 4),
+        "partition_top_y_m": round(floor - PARTITION_M, 4),
+    }
 
 
 def project_to_image(cam: np.ndarray) -> np.ndarray:
@@ -109,11 +181,12 @@ def synthetic_recording(
     # Each (condition, severity, take) gets its own noise, reproducibly.
     tag = zlib.crc32(f"{condition}:{severity:g}:{take}".encode())
     rng = np.random.default_rng([seed, index, 2, tag])
-    times, channels, finger = drive_angles(plan, duration_s, rng)
+    times, channels, finger, knots = drive_angles(plan, duration_s, rng)
     body, hand_pts = forward_kinematics(channels, finger, subject.scale, subject.hand_scale)
     if subject.hand == "left":
         body, hand_pts = mirror(body, hand_pts)
     T = len(times)
+    box_world, box_truth = synthetic_box(hand_pts, times, knots)
     body = body + rng.normal(0.0, 0.002, body.shape)
     hand_pts = hand_pts + rng.normal(0.0, 0.0004, hand_pts.shape)
     hand_pts[:, 0] = body[:, BODY_INDEX[f"{subject.hand}_wrist"]]  # wrist on the body wrist
@@ -146,9 +219,22 @@ def synthetic_recording(
         meta={"synthetic": "true", "generator": GENERATOR},
     )
     angles = compute_angles(pose, pitch_deg=pitch)
+    box_px = project_to_image((box_world - CAMERA_POSITION) @ R)
+    truth = movement_truth(knots, duration_s) | {"box": box_truth}
     rec_id = f"{subject.subject_id}_{condition}_s{_sev_tag(severity)}"
     if take:
         rec_id += f"_t{take}"
     return SyntheticRecording(
-        subject, rec_id, condition, severity, seed, pose, angles, pitch, channels, finger
+        subject,
+        rec_id,
+        condition,
+        severity,
+        seed,
+        pose,
+        angles,
+        pitch,
+        channels,
+        finger,
+        truth,
+        box_px,
     )

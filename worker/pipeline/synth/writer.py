@@ -1,5 +1,6 @@
 """Writing synthetic recordings as analysis folders (the same files as ``bbt analyze``, each
-labelled synthetic) plus a manifest that ``bbt reference build --manifest`` reads."""
+labelled synthetic, movement.json included) plus a manifest that ``bbt reference build
+--manifest`` reads. summary.json's ``truth`` holds what the generator did."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from worker.pipeline import movement
 from worker.pipeline.artifacts import (
     ANGLES_CSV,
     KEYPOINTS_NPZ,
@@ -95,8 +97,12 @@ def write_recording(rec: SyntheticRecording, folder: Path, plot: bool = True) ->
             "seed": rec.seed,
             "period_s": rec.subject.period_s,
         },
+        # What the generator did (transports, each attempt's phase boundaries), so the movement
+        # analysis (movement.json beside this file) can be checked exactly.
+        "truth": rec.truth,
     }
     write_summary(folder / SUMMARY_JSON, summary)
+    movement.write_safely(folder, rec.pose, angles, {})
     return folder
 
 

@@ -1,0 +1,64 @@
+"""The recording page's movement card: video block count beside the therapist's, the flag
+when they differ by more than 2, the phase timeline linking to overlays, the per-cycle table."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from typing import Any
+
+from app.config import get_settings
+from app.services import analyses
+
+
+def _done_recording(db: Any, factory: Any, block_count: int | None) -> Any:
+    from worker.pipeline import synth
+
+    root = get_settings().media_root / "analyses" / "syn-mv"
+    manifest = synth.write_synthetic_set(root, 1, "healthy", 0.0, 13, duration_s=10.0, plot=False)
+    with manifest.open(newline="") as fh:
+        src = manifest.parent / next(csv.DictReader(fh))["folder"]
+    rec = factory("recording", side="MI", status="done", progress=1.0)
+    rec.block_count = block_count
+    folder = get_settings().media_root / "analyses" / str(rec.id)
+    shutil.copytree(src, folder)
+    # two overlays, so each cycle links to the one nearest in time
+    (folder / "overlays").mkdir()
+    for name in ("frame_00022.png", "frame_00176.png"):
+        (folder / "overlays" / name).write_bytes(b"\x89PNG\r\n")
+    summary = json.loads((folder / "summary.json").read_text())
+    summary["overlays"] = ["overlays/frame_00022.png", "overlays/frame_00176.png"]
+    (folder / "summary.json").write_text(json.dumps(summary))
+    rec.artifact_dir = str(folder.relative_to(get_settings().media_root))
+    db.commit()
+    analyses.store(db, recording=rec, folder=folder)
+    db.commit()
+    return rec, json.loads((folder / "movement.json").read_text())
+
+
+def test_movement_card_counts_links_and_flags(
+    auth: Any, client: Any, db: Any, factory: Any
+) -> None:
+    rec, movement = _done_recording(db, factory, block_count=3)
+    n = movement["transports"]
+    assert n >= 8  # ~10 s of healthy cycles
+    auth.login()
+    html = client.get(f"/recordings/{rec.id}").text
+    assert f'<dd id="mv-transports">{n}</dd>' in html
+    assert '<dd id="mv-therapist">3</dd>' in html
+    assert 'id="mv-count-differs"' in html and f"{n - 3} more" in html
+    assert html.count('class="mv-seg mv-grasp"') == len(movement["cycles"])
+    assert f'href="/recordings/{rec.id}/overlays/frame_00022.png"' in html
+    assert f'href="/recordings/{rec.id}/overlays/frame_00176.png"' in html
+    assert "<script>" not in html.split('id="movement"')[1].split("</section>")[0]
+    assert html.count("<tr><td>") >= len(movement["cycles"])
+
+
+def test_close_counts_are_not_flagged(auth: Any, client: Any, db: Any, factory: Any) -> None:
+    rec, movement = _done_recording(db, factory, block_count=None)
+    rec.block_count = movement["transports"] - 2
+    db.commit()
+    auth.login()
+    html = client.get(f"/recordings/{rec.id}").text
+    assert 'id="movement"' in html and 'id="mv-count-differs"' not in html
