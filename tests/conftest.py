@@ -13,7 +13,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # CI lays ../shared beside the clone; a user's fresh clone has none, and those tests skip.
-MEDIA = Path(os.environ.get("BBT_MEDIA_DIR", ROOT.parent / "shared" / "media"))
+MEDIA = Path(os.environ.get("BBT_TEST_MEDIA", ROOT.parent / "shared" / "media"))
 MESSI = Path("/usr/share/doc/opencv-doc/examples/data/messi5.jpg")
 ARTIFACTS = ROOT / "test-artifacts"
 PASSWORD = "correct horse battery"

@@ -1,11 +1,16 @@
-"""Admin pages: users, healthy subjects and their recordings, reference versions, audit log."""
+"""Admin pages: users, healthy subjects and their recordings, reference versions (build with
+each candidate's quality, inspect, activate and re-score, import and export ``.bbtref``
+files), audit log."""
 
 from __future__ import annotations
 
+import secrets
+from functools import partial
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Request
-from fastapi.responses import RedirectResponse, Response
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import FileResponse, JSONResponse, RedirectResponse, Response
 
 from app.deps import (
     MAX_ID,
@@ -18,6 +23,7 @@ from app.deps import (
     SessionDep,
     SettingsDep,
 )
+from app.models import ReferenceSet
 from app.routes.recordings import receive_upload
 from app.schemas import (
     FormError,
@@ -27,7 +33,16 @@ from app.schemas import (
     UserForm,
     UserRoleForm,
 )
-from app.services import audit, calibration, jobs, references, results, users
+from app.services import (
+    audit,
+    calibration,
+    jobs,
+    reference_files,
+    reference_quality,
+    reference_view,
+    references,
+    users,
+)
 from app.services.users import UserError
 from app.templating import flash, render
 
@@ -193,11 +208,7 @@ async def healthy_upload(
 
 @router.get("/references")
 def reference_list(request: Request, session: SessionDep, admin: AdminUser) -> Response:
-    ctx = {
-        "references": references.list_references(session),
-        "recordings": references.analysed_healthy_recordings(session),
-    }
-    return render(request, "admin_references.html", ctx)
+    return render(request, "admin_references.html", reference_view.build_page(session))
 
 
 @router.post("/references")
@@ -211,31 +222,104 @@ def reference_build(
         session.rollback()
         flash(request, str(exc), "error")
         return _back("/admin/references")
-    audit.record(session, user=admin, action="build", object_type="reference", object_id=ref.id)
+    doubtful = [c for c in reference_quality.candidates(session)
+                if c.doubts and c.recording.id in set(ids)]  # fmt: skip
+    detail = "; ".join(f"#{c.recording.id} {c.subject}: {', '.join(c.doubts)}" for c in doubtful)
+    audit.record(session, user=admin, action="build", object_type="reference", object_id=ref.id,
+                 detail=f"included although in doubt: {detail}" if detail else None)  # fmt: skip
     session.commit()  # the row exists before the job does
+    if doubtful:
+        flash(request, f"Included although in doubt (you ticked them): {detail}.", "error")
     jobs.enqueue_reference_build(reference_set_id=ref.id)
     return _back(f"/admin/references/{ref.id}")
 
 
+@router.post("/references/import")
+async def reference_import(
+    request: Request, session: SessionDep, settings: SettingsDep, admin: AdminUser
+) -> Response:
+    """A ``.bbtref`` file as the raw request body (the page's script sends it, with the CSRF
+    header); ``?synthetic=1`` when the admin marked it synthetic. JSON answer."""
+    qp = request.query_params
+    name = qp.get("filename", "")[:200] or "reference.bbtref"
+    settings.upload_tmp_dir.mkdir(parents=True, exist_ok=True)
+    tmp = settings.upload_tmp_dir / f"import-{secrets.token_hex(8)}{reference_files.SUFFIX}"
+    try:
+        size = 0
+        with tmp.open("wb") as fh:
+            async for chunk in request.stream():
+                size += len(chunk)
+                if size > reference_files.MAX_BYTES:
+                    return JSONResponse(
+                        {"ok": False, "error": "The file is too large for a reference."}, 413
+                    )
+                fh.write(chunk)
+        ref = await run_in_threadpool(
+            partial(reference_files.import_file, session, path=tmp, user=admin, filename=name,
+                    marked_synthetic=qp.get("synthetic") == "1")
+        )  # fmt: skip
+    except reference_files.ReferenceFileError as exc:
+        session.rollback()
+        return JSONResponse({"ok": False, "error": str(exc)}, 400)
+    finally:
+        tmp.unlink(missing_ok=True)
+    detail = f"{name} ({ref.content_hash or ''}){' SYNTHETIC' if ref.synthetic else ''}"
+    audit.record(session, user=admin, action="import", object_type="reference", object_id=ref.id,
+                 detail=detail)  # fmt: skip
+    session.commit()
+    flash(request, f"Reference {ref.version} imported from {name}; it is ready to activate.")
+    return JSONResponse({"ok": True, "id": ref.id, "url": f"/admin/references/{ref.id}"}, 201)
+
+
 @router.get("/references/{reference_id}")
 def reference_page(request: Request, session: SessionDep, ref: ReferenceSetDep) -> Response:
-    ctx = results.reference_context(session, reference=ref)
-    return render(request, "admin_reference.html", ctx)
+    return render(
+        request, "admin_reference.html", reference_view.reference_page(session, reference=ref)
+    )
+
+
+@router.get("/references/{reference_id}/export")
+def reference_export(
+    request: Request, session: SessionDep, admin: AdminUser, ref: ReferenceSetDep
+) -> Response:
+    path = reference_files.export_path(ref)
+    if path is None:
+        flash(request, "This reference has no file yet (not built).", "error")
+        return _back(f"/admin/references/{ref.id}")
+    audit.record(session, user=admin, action="export", object_type="reference", object_id=ref.id)
+    session.commit()
+    return FileResponse(
+        path, media_type="application/octet-stream", filename=reference_files.export_name(ref)
+    )
 
 
 @router.post("/references/{reference_id}/activate")
 def reference_activate(
     request: Request, session: SessionDep, admin: AdminUser, ref: ReferenceSetDep
 ) -> Response:
+    """Activating re-scores every analysed patient recording against the new version, in the
+    background (the page shows its progress; each score card says it is being re-scored)."""
     try:
         references.activate(session, reference=ref)
     except FormError as exc:
+        session.rollback()
         flash(request, str(exc), "error")
         return _back(f"/admin/references/{ref.id}")
     audit.record(session, user=admin, action="activate", object_type="reference", object_id=ref.id)
     session.commit()
-    flash(request, f"Reference {ref.version} is now active.")
+    _queue_rescore(request, ref, f"Reference {ref.version} is now active; ")
     return _back(f"/admin/references/{ref.id}")
+
+
+def _queue_rescore(request: Request, ref: ReferenceSet, prefix: str = "") -> None:
+    try:
+        jobs.enqueue_rescore(reference_set_id=ref.id)
+    except jobs.BROKER_ERRORS:
+        flash(request, f"{prefix}the job queue is unreachable, so recordings are not re-scored "
+              "yet: press “Re-score all recordings” once it is back.", "error")  # fmt: skip
+        return
+    flash(request, f"{prefix}every analysed recording is being re-scored against {ref.version} "
+          "in the background (progress below).")  # fmt: skip
 
 
 @router.post("/references/{reference_id}/rescore")
@@ -247,6 +331,5 @@ def reference_rescore(
         return _back(f"/admin/references/{ref.id}")
     audit.record(session, user=admin, action="rescore", object_type="reference", object_id=ref.id)
     session.commit()
-    jobs.enqueue_rescore(reference_set_id=ref.id)
-    flash(request, f"Re-scoring all analysed recordings against {ref.version} in the background.")
+    _queue_rescore(request, ref)
     return _back(f"/admin/references/{ref.id}")

@@ -2,6 +2,11 @@
 
 Everything made here has ``synthetic=True`` and every page that shows it says SYNTHETIC.
 The angle data come from ``worker.pipeline.synth`` (generated analysis folders, no video).
+
+The demo never shares a database with a clinic: ``bbt demo`` and ``bbt serve --demo`` switch
+to a var dir of its own (``use_demo_settings``: SQLite, media and broker under
+``<var dir>/demo``, whatever database and broker are configured), and ``load_demo`` refuses a
+database that holds anything real (``real_data``).
 """
 
 from __future__ import annotations
@@ -9,20 +14,79 @@ from __future__ import annotations
 import csv
 import datetime as dt
 import logging
+import os
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app import storage
-from app.models import HealthySubject, Patient, Recording, ReferenceSet, Status, Visit
+from app.config import get_settings
+from app.models import (
+    INCLUDE_DELETED,
+    HealthySubject,
+    Patient,
+    Recording,
+    ReferenceSet,
+    Status,
+    Visit,
+)
 from app.services import analyses, reference_builds, references, scores
 from worker.pipeline import synth
 
 log = logging.getLogger(__name__)
 Say = Callable[[str], None]
+DEMO_SUBDIR = "demo"
+# what the demo's own var dir replaces: an empty value means "derived from the var dir"
+DEMO_ENV = ("BBT_VAR_DIR", "BBT_DATABASE_URL", "BBT_MEDIA_DIR", "BBT_BROKER_URL",
+            "BBT_RESULT_BACKEND")  # fmt: skip
+
+
+def demo_var_dir() -> Path:
+    """The demo clinic's own var dir: ``demo/`` inside the configured one."""
+    return (get_settings().var_dir / DEMO_SUBDIR).resolve()
+
+
+def use_demo_settings() -> Path:
+    """Point this process, and any worker it starts (they inherit the environment), at the demo
+    clinic's own var dir: an SQLite database, media and a file broker there, never the
+    configured database or broker. Returns that folder."""
+    from app.db import reset_caches
+
+    folder = demo_var_dir()
+    values = dict.fromkeys(DEMO_ENV, "")
+    values["BBT_VAR_DIR"] = str(folder)
+    values["BBT_MEDIA_DIR"] = str(folder / "media")  # an empty Path setting would mean "."
+    os.environ.update(values)
+    get_settings.cache_clear()
+    reset_caches()
+    if "worker.celery_app" in sys.modules:  # configured at import from the old settings
+        from worker.celery_app import celery_app, configure
+
+        configure(celery_app)
+    return folder
+
+
+def real_data(session: Session) -> list[str]:
+    """What in this database is not synthetic, e.g. ``["2 patients", "1 reference"]``; empty
+    when everything in it is synthetic (or there is nothing). Deleted recordings count."""
+    counts = (
+        ("patients", select(func.count(Patient.id)).where(Patient.synthetic.is_(False))),
+        ("healthy subjects",
+         select(func.count(HealthySubject.id)).where(HealthySubject.synthetic.is_(False))),
+        ("recordings", select(func.count(Recording.id)).where(Recording.synthetic.is_(False))),
+        ("references",
+         select(func.count(ReferenceSet.id)).where(ReferenceSet.synthetic.is_(False))),
+    )  # fmt: skip
+    found = []
+    for name, q in counts:
+        n = session.scalar(q.execution_options(**{INCLUDE_DELETED: True})) or 0
+        if n:
+            found.append(f"{n} {name}")
+    return found
 
 
 @dataclass(frozen=True)
@@ -161,8 +225,19 @@ def load_demo(
     say: Say | None = None,
 ) -> DemoResult:
     """The whole synthetic clinic: healthy reference (built, active) + two patients × 3 visits,
-    in the caller's transaction (the caller commits; nothing is stored if any step fails)."""
+    in the caller's transaction (the caller commits; nothing is stored if any step fails).
+
+    Raises:
+        ValueError: the database holds real (non-synthetic) data, or the demo is loaded.
+    """
     say = say or (lambda _m: None)
+    found = real_data(session)
+    if found:
+        raise ValueError(
+            f"this database holds a clinic's real data ({', '.join(found)}); the synthetic demo "
+            "is never written into a clinic's database. `bbt demo` writes a var dir of its own "
+            "and `bbt serve --demo` shows it."
+        )
     out = storage.media_root() / "demo"
     if session.scalar(select(Patient.id).where(Patient.code == "SYN-P01")) is not None:
         raise ValueError("the demo clinic is already loaded (patient SYN-P01 exists)")

@@ -9,6 +9,7 @@ from sqlalchemy.orm import Session
 
 from app.models import (
     HealthySubject,
+    Patient,
     Recording,
     ReferenceMember,
     ReferenceSet,
@@ -60,7 +61,8 @@ def create_reference_set(
     params: dict[str, object] | None = None,
     synthetic: bool = False,
 ) -> ReferenceSet:
-    """A ``building`` reference row with its members (the caller commits, then enqueues)."""
+    """A ``building`` reference row with its members (the caller commits, then enqueues).
+    One synthetic member makes the whole reference synthetic."""
     recs = list(session.scalars(select(Recording).where(Recording.id.in_(recording_ids))))
     recs = [r for r in recs if r.healthy_subject_id is not None and r.status == Status.done.value]
     if not recs:
@@ -73,7 +75,7 @@ def create_reference_set(
         status=RefStatus.building.value,
         params=params or {},
         created_by_id=user.id if user else None,
-        synthetic=synthetic or all(r.synthetic for r in recs),
+        synthetic=synthetic or any(r.synthetic for r in recs),
     )
     session.add(ref)
     session.flush()
@@ -88,9 +90,39 @@ def create_reference_set(
     return ref
 
 
+def real_patients(session: Session) -> int:
+    """How many patients are real (not synthetic)."""
+    q = select(func.count(Patient.id)).where(Patient.synthetic.is_(False))
+    return session.scalar(q) or 0
+
+
+def synthetic_refusal(session: Session, *, reference: ReferenceSet) -> str | None:
+    """Why ``reference`` may not become the active one, if it is synthetic and this clinic has
+    real patients (they would be scored against generated data); None when it may."""
+    if not reference.synthetic:
+        return None
+    n = real_patients(session)
+    if not n:
+        return None
+    return (
+        f"Reference {reference.version} is SYNTHETIC (built from generated data, not real "
+        f"people) and this clinic has {n} real patient{'s' if n != 1 else ''}: real patients "
+        "are never scored against a synthetic reference. Build one from real healthy "
+        "recordings; to explore synthetic data, use `bbt demo` (a separate demo clinic)."
+    )
+
+
 def activate(session: Session, *, reference: ReferenceSet) -> None:
+    """Make ``reference`` the active one (the previous one is retired; not committed).
+
+    Raises:
+        FormError: it is not built, or it is synthetic and the clinic has real patients.
+    """
     if reference.status not in (RefStatus.ready.value, RefStatus.retired.value):
         raise FormError("Only a built (ready or retired) reference can be activated.")
+    refusal = synthetic_refusal(session, reference=reference)
+    if refusal:
+        raise FormError(refusal)
     for other in session.scalars(
         select(ReferenceSet).where(ReferenceSet.status == RefStatus.active.value)
     ):

@@ -64,6 +64,10 @@ MATRIX = [
     Case("POST", "/patients/{patient_id}/visits", LOGIN, 303, r"/visits/\d+",
          data={"date": "2026-03-04"}),
     Case("GET", "/patients/{patient_id}/report", LOGIN, 200, "Report: {patient_code}"),
+    Case("GET", "/patients/{patient_id}/compare", LOGIN, 200, "Compare two visits"),
+    Case("GET", "/patients/{patient_id}/report.csv", LOGIN, 200, "visit_date"),
+    Case("GET", "/recordings/{recording_id}/angles.mot", LOGIN, 200, "inDegrees=yes"),
+    Case("GET", "/favicon.ico", PUBLIC, 200, "<svg"),
     Case("GET", "/visits/{visit_id}", LOGIN, 200, "upload-form"),
     Case("POST", "/visits/{visit_id}", LOGIN, 303, "/visits/{visit_id}",
          data={"date": "2026-03-04"}),
@@ -108,6 +112,10 @@ MATRIX = [
     Case("POST", "/admin/references/{reference_id}/activate", ADMIN, 303,
          "/admin/references/{reference_id}"),
     Case("POST", "/admin/references/{reference_id}/rescore", ADMIN, 303,
+         "/admin/references/{reference_id}"),
+    Case("POST", "/admin/references/import", ADMIN, 400, "not a readable BBT Vision reference",
+         body=b"not a reference file"),
+    Case("GET", "/admin/references/{reference_id}/export", ADMIN, 303,
          "/admin/references/{reference_id}"),
 ]  # fmt: skip
 ROLES = ("anonymous", "therapist", "admin")

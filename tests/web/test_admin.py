@@ -97,8 +97,9 @@ def test_reference_lifecycle(
     db.expire_all()
     assert db.get(ReferenceSet, ref_id).status == "active"
     assert db.get(ReferenceSet, active_reference.id).status == "retired"
+    assert no_queue["rescore"] == [ref_id]  # activating queues the re-score
     r = client.post(f"/admin/references/{ref_id}/rescore", data={"csrf_token": token})
-    assert no_queue["rescore"] == [ref_id]
+    assert no_queue["rescore"] == [ref_id, ref_id]
     for rid in jobs.scorable_recording_ids():  # what bbt.rescore_reference fans out
         jobs.run_scoring(rid, ref_id)
     versions = {s.reference_version for s in db.scalars(select(Score))}
