@@ -81,10 +81,14 @@ def build_reference_task(reference_set_id: int) -> str:
 
 @celery_app.task(name=SCORE, acks_late=True, **DB_RETRY)
 def score_task(recording_id: int, reference_set_id: int) -> str:
-    with session_scope() as s:  # a later re-score click may queue this pair again
-        queue.clear_markers(s, keys=[queue.score_marker(recording_id, reference_set_id)])
-        s.commit()
-    return jobs.run_scoring(recording_id, reference_set_id)
+    # The marker stays while the score is computed, so the page can say "being re-scored"
+    # until the new score is stored; a click meanwhile is the same work and is deduplicated.
+    try:
+        return jobs.run_scoring(recording_id, reference_set_id)
+    finally:
+        with session_scope() as s:
+            queue.clear_markers(s, keys=[queue.score_marker(recording_id, reference_set_id)])
+            s.commit()
 
 
 @celery_app.task(name=RESCORE_ALL, acks_late=True, **DB_RETRY)

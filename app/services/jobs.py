@@ -20,7 +20,8 @@ Delivery is at least once, and a recording's analysis runs under a lease:
   sweeper sets it back to queued and sends it again (the job is idempotent).
 * **Re-scoring** runs on its own ``rescore`` queue, so uploads never wait behind it, with pending
   markers (``job_markers``): one queued fan-out per reference, one queued score per
-  (recording, reference); a marker is removed when its job starts.
+  (recording, reference); a fan-out marker is removed when its job starts, a score marker
+  when its score is stored (or fails).
 """
 
 from __future__ import annotations
