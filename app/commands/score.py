@@ -1,8 +1,11 @@
 """``bbt score ANALYSIS_DIR --reference REF``: the deviation score of one analysed recording.
 
 Prints JSON: scorable, reason, score (D / B), D, B, percentile among the healthy recordings,
-frames used, reference version. ``--umap FILE`` also writes the per-frame UMAP coordinates and
-distances as CSV. A recording with too few tracked frames prints scorable false and exits 0.
+frames used, reference version, and ``phases``: per movement phase (reach, grasp, transport,
+release, return) its own score D_p / B_p, D, B, percentile, frames used, healthy band, or the
+reason it has none (``phases_reason`` when none has: e.g. a reference built before phases).
+``--umap FILE`` also writes the per-frame UMAP coordinates and distances as CSV. A recording
+with too few tracked frames prints scorable false and exits 0.
 """
 
 from __future__ import annotations

@@ -62,6 +62,9 @@ def test_round_trip(capsys, synth_dirs, tmp_path) -> None:
     assert healthy["scorable"] and healthy["reference_version"] == "cli-v1"
     assert healthy["synthetic_recording"] and healthy["synthetic_reference"]
     assert {"score", "D", "B", "percentile", "frames_used"} <= set(healthy)
+    # per-phase scores: every phase, scored or with the reason why not
+    assert set(healthy["phases"]) == {"reach", "grasp", "transport", "release", "return"}
+    assert all(p["score"] is not None or p["reason"] for p in healthy["phases"].values())
     with umap_csv.open(newline="") as fh:
         assert len(list(csv.reader(fh))) == healthy["frames_used"] + 1
 

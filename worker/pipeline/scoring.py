@@ -13,6 +13,12 @@ A reference stores the filter settings its members' angles were computed with
 ``score_recording`` refuses (not scorable, with the reason) when they differ; ``score_folder``
 recomputes the recording's angles from its stored keypoints with the reference's settings.
 An old reference without settings was built from unfiltered angles (``filtering.UNFILTERED``).
+
+Per-phase scores (issue 13): with the recording's phases known (its movement.json) and a
+reference that stores its healthy frames' phases, each phase p also gets D_p / B_p — the
+recording's valid frames of phase p against the healthy frames of phase p only, B_p the same
+leave-subject-out baseline restricted to phase p (``reference.phases``). The overall score is
+computed exactly as before, whatever the phases.
 """
 
 from __future__ import annotations
@@ -29,7 +35,8 @@ from worker.pipeline import embedding
 from worker.pipeline.artifacts import AngleTable
 from worker.pipeline.filtering import FilterParams, settings_of
 from worker.pipeline.kinematics import N_ANGLES
-from worker.pipeline.reference import Reference, project
+from worker.pipeline.movement.phases import PHASES
+from worker.pipeline.reference import Reference, project, read_phase_labels
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +62,13 @@ class ScoreResult:
         frame_distance: (frames_used,) each frame's mean k-NN distance, degrees.
         frames_total: rows in the angle table.
         synthetic_reference: the reference was built from synthetic data.
+        phases: {phase: PhaseScore dict} for every phase of ``movement.PHASES``: "score"
+            (D_p / B_p), "D", "B", "percentile" (among the healthy members' own per-phase
+            scores), "frames_used", "healthy_band" ({min, median, max} of those healthy
+            scores, or None) and "reason" ("" when scored, else why not; score etc. None).
+        phases_reason: "" when per-phase scores were computed, else why none were (the
+            reference was built before phases existed, the recording has no movement
+            analysis, ...); each phase's "reason" then says the same.
     """
 
     scorable: bool
@@ -70,6 +84,8 @@ class ScoreResult:
     frame_distance: np.ndarray = field(default_factory=lambda: np.zeros(0))
     frames_total: int = 0
     synthetic_reference: bool = False
+    phases: dict[str, dict[str, Any]] = field(default_factory=dict)
+    phases_reason: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready dict without the per-frame arrays."""
@@ -84,6 +100,8 @@ class ScoreResult:
             "frames_total": self.frames_total,
             "reference_version": self.reference_version,
             "synthetic_reference": self.synthetic_reference,
+            "phases": {p: dict(v) for p, v in self.phases.items()},
+            "phases_reason": self.phases_reason,
         }
 
 
@@ -162,8 +180,71 @@ def settings_mismatch(recording: FilterParams, ref: Reference) -> str:
     )
 
 
+def _no_phase(reason: str, frames: int = 0) -> dict[str, Any]:
+    return {"score": None, "D": None, "B": None, "percentile": None, "frames_used": frames,
+            "healthy_band": None, "reason": reason}  # fmt: skip
+
+
+def _all_phases(reason: str) -> dict[str, dict[str, Any]]:
+    return {p: _no_phase(reason) for p in PHASES}
+
+
+def phase_scores(
+    feats: np.ndarray, labels: np.ndarray | None, ref: Reference
+) -> tuple[dict[str, dict[str, Any]], str]:
+    """Per-phase deviation D_p / B_p of a recording's valid frames.
+
+    Args:
+        feats: (T, F) the valid frames' features (``features``), degrees.
+        labels: (T,) their phase codes (``reference.PHASE_CODES``, -1 = none), or None when
+            the recording has no movement analysis.
+        ref: the reference; its ``healthy_phase`` labels and B_p (``phase_baselines``).
+
+    Returns:
+        ({phase: entry}, reason): entries as ``ScoreResult.phases``; reason "" when per-phase
+        scores were computed at all. A phase with fewer than ``ref.params.min_valid_frames``
+        of the recording's frames, or without a healthy baseline, has score None and a reason.
+    """
+    if not ref.has_phases:
+        why = (f"Not available: reference {ref.version} was built before movement phases "
+               "existed; rebuild it to get per-phase scores.")  # fmt: skip
+        return _all_phases(why), why
+    if labels is None:
+        why = ("Not available: this recording has no movement analysis (movement.json); "
+               "re-analyse it to get per-phase scores.")  # fmt: skip
+        return _all_phases(why), why
+    labels = np.asarray(labels)
+    if not (labels >= 0).any():
+        why = "Not available: no transfer cycle was found in this recording."
+        return _all_phases(why), why
+    need = ref.params.min_valid_frames
+    out: dict[str, dict[str, Any]] = {}
+    for j, (name, base) in enumerate(ref.phase_baselines().items()):
+        mine = feats[labels == j]
+        if len(mine) < need:
+            why = f"Only {len(mine)} tracked {name} frames; at least {need} are needed."
+            out[name] = _no_phase(why, len(mine))
+            continue
+        if base.B is None:
+            why = f"The reference has too few healthy {name} frames ({base.frames}) of 2+ subjects."
+            out[name] = _no_phase(why, len(mine))
+            continue
+        k = min(ref.params.k, base.frames)
+        D = float(ref.phase_index(j).kneighbors(mine, k)[0].mean(axis=1).mean())
+        score = D / base.B
+        band = base.as_dict()["healthy_scores"]
+        pct = percentile_of(score, base.healthy_scores) if base.healthy_scores.size else None
+        out[name] = {"score": round(score, 4), "D": round(D, 4), "B": round(base.B, 4),
+                     "percentile": _r(pct, 1), "frames_used": len(mine),
+                     "healthy_band": band, "reason": ""}  # fmt: skip
+    return out, ""
+
+
 def score_recording(
-    table: AngleTable, ref: Reference, filtering: FilterParams | None = None
+    table: AngleTable,
+    ref: Reference,
+    filtering: FilterParams | None = None,
+    phases: np.ndarray | None = None,
 ) -> ScoreResult:
     """Score one recording's angles against ``ref``.
 
@@ -172,6 +253,9 @@ def score_recording(
         ref: a healthy reference version.
         filtering: the filter settings ``table`` was computed with
             (``filtering.settings_of(summary)``); None = the current defaults.
+        phases: (T,) int8 phase code of each row (``reference.read_phase_labels`` of the
+            analysis folder), or None (no movement analysis): only for ``ScoreResult.phases``;
+            the overall score never depends on it.
 
     Returns:
         ScoreResult; not scorable (never a number) with fewer than
@@ -200,6 +284,11 @@ def score_recording(
     score = D / ref.B
     coords = umap_coordinates(feats, ref)
     log.info("scored %d frames: D=%.3f B=%.3f score=%.3f", used.size, D, ref.B, score)
+    if phases is not None and len(phases) != len(values):
+        raise ValueError(f"phases must be ({len(values)},), got {np.shape(phases)}")
+    by_phase, phases_reason = phase_scores(
+        feats, None if phases is None else np.asarray(phases)[used], ref
+    )
     return ScoreResult(
         scorable=True,
         reason="",
@@ -214,6 +303,8 @@ def score_recording(
         reference_version=ref.version,
         frames_total=len(values),
         synthetic_reference=ref.synthetic,
+        phases=by_phase,
+        phases_reason=phases_reason,
     )
 
 
@@ -229,11 +320,14 @@ def _not_scorable(reason: str, used: int, total: int, ref: Reference) -> ScoreRe
         reference_version=ref.version,
         frames_total=total,
         synthetic_reference=ref.synthetic,
+        phases=_all_phases(f"Not available: {reason}"),
+        phases_reason=f"Not available: {reason}",
     )
 
 
 def score_folder(folder: str | Path, ref: Reference) -> ScoreResult:
-    """Score an analysis folder against ``ref``, with the reference's filter settings.
+    """Score an analysis folder against ``ref``, with the reference's filter settings, per
+    phase too when the folder has a movement.json.
 
     When the folder's angles were computed with other settings (summary.json "filtering";
     none = unfiltered, written before filtering existed), they are recomputed from its
@@ -247,14 +341,15 @@ def score_folder(folder: str | Path, ref: Reference) -> ScoreResult:
     summary = artifacts.read_summary(folder)
     have = settings_of(summary)
     if not settings_mismatch(have, ref) or not (folder / artifacts.KEYPOINTS_NPZ).is_file():
-        return score_recording(artifacts.read_angles(folder), ref, have)
+        table = artifacts.read_angles(folder)
+        return score_recording(table, ref, have, read_phase_labels(folder, table.times_s))
     cal = summary.get("calibration") or {}
     pitch = cal.get("pitch_deg") if cal.get("calibrated") else None
     params = KinematicsParams(filtering=ref.filtering_params())
     angles = compute_angles(artifacts.read_pose(folder), pitch, cal.get("roll_deg") or 0.0, params)
     log.info("re-filtered %s with reference %s's settings", folder, ref.version)
     table = AngleTable(angles.times_s, angles.values, angles.valid)
-    return score_recording(table, ref, params.filtering)
+    return score_recording(table, ref, params.filtering, read_phase_labels(folder, table.times_s))
 
 
 def warm_up(ref: Reference) -> None:

@@ -6,8 +6,9 @@ transport frames, and so on; B is the same leave-subject-out baseline, computed 
 phase. The overall score's definition does not change.
 
 The healthy frames' phase labels come from the healthy recordings' own movement analysis
-(``phase_labels`` of each member's cycles, matched to the reference's ``healthy_recording`` /
-``healthy_frame_index``); storing them in the reference file is the reference's job.
+(``phase_labels`` of each member's cycles). The reference file stores them with each phase's
+baseline (``reference.phases``), and ``scoring.phase_scores`` scores a recording against it;
+``phase_deviation`` here is the same computation on plain arrays.
 """
 
 from __future__ import annotations
@@ -64,12 +65,12 @@ def phase_deviation(
         {phase: {"score", "D", "B", "frames"}}; score, D and B are None where the phase has too
         few frames here, or too few healthy frames / subjects there.
     """
-    from worker.pipeline.errors import ReferenceBuildError
-    from worker.pipeline.reference.baseline import leave_subject_out_distances
     from worker.pipeline.reference.knn import nn_index
+    from worker.pipeline.reference.phases import phase_distances
 
     feats = np.asarray(features, dtype=float)
     hf = np.asarray(healthy_features, dtype=float)
+    lso = phase_distances(hf, np.asarray(healthy_subject), np.asarray(healthy_labels), k)
     out: dict[str, dict[str, float | int | None]] = {}
     for j, phase in enumerate(PHASES):
         mine = feats[np.asarray(labels) == j]
@@ -77,13 +78,10 @@ def phase_deviation(
         entry: dict[str, float | int | None] = {"score": None, "D": None, "B": None,
                                                 "frames": len(mine)}  # fmt: skip
         out[phase] = entry
-        if len(mine) < min_frames or rows.sum() <= k:
+        # no B_p (NaN): one subject only, or too few frames of the others
+        if len(mine) < min_frames or not np.isfinite(lso[rows]).all() or not rows.any():
             continue
-        try:
-            lso = leave_subject_out_distances(hf[rows], np.asarray(healthy_subject)[rows], k)
-        except ReferenceBuildError:  # one subject only, or too few frames of the others
-            continue
-        B = float(lso.mean())
+        B = float(lso[rows].mean())
         D = float(nn_index(hf[rows]).kneighbors(mine, k)[0].mean(axis=1).mean())
         entry.update(score=round(D / B, 3), D=round(D, 3), B=round(B, 3))
     return out

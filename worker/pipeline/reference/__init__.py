@@ -15,8 +15,9 @@ A reference version is built once from healthy recordings and never changes:
   fixed embedding (``worker.pipeline.embedding``), so coordinates are comparable across visits.
 
 Modules: ``model`` (ReferenceParams, MemberRecording, Reference), ``pca``, ``knn``,
-``baseline``, ``build`` (build_reference), ``fileformat`` (the hash-checked file and the
-healthy-angle sample). Scoring a recording against a reference is ``worker.pipeline.scoring``.
+``baseline``, ``build`` (build_reference), ``phases`` (per-frame movement-phase labels and the
+per-phase baselines B_p, issue 13), ``fileformat`` (the hash-checked file and the healthy-angle
+sample). Scoring a recording against a reference is ``worker.pipeline.scoring``.
 """
 
 from worker.pipeline.reference.baseline import healthy_baseline, leave_subject_out_distances
@@ -38,14 +39,22 @@ from worker.pipeline.reference.model import (
     ReferenceParams,
 )
 from worker.pipeline.reference.pca import FingerPCA, fit_pca, project
+from worker.pipeline.reference.phases import (
+    PHASE_CODES,
+    PhaseBaseline,
+    labels_from_movement,
+    read_phase_labels,
+)
 
 __all__ = [
     "FORMAT",
     "HEALTHY_ANGLES",
+    "PHASE_CODES",
     "FingerPCA",
     "MemberRecording",
     "MemberScore",
     "NeighbourIndex",
+    "PhaseBaseline",
     "Progress",
     "Reference",
     "ReferenceParams",
@@ -53,11 +62,13 @@ __all__ = [
     "common_filtering",
     "fit_pca",
     "healthy_baseline",
+    "labels_from_movement",
     "leave_subject_out_distances",
     "load_healthy_angles",
     "load_reference",
     "nn_index",
     "project",
+    "read_phase_labels",
     "save_healthy_angles",
     "save_reference",
 ]

@@ -1,8 +1,9 @@
 """Building a healthy reference version from healthy recordings' angle tables (DESIGN §3.5).
 
 Steps, in order: keep each recording's valid frames; fit the finger PCA and make the 13-value
-features (``pca``); leave-subject-out k-NN distances and B (``baseline``); fit UMAP on an evenly
-strided subsample (``worker.pipeline.embedding``); hash it all (``fileformat``).
+features (``pca``); leave-subject-out k-NN distances and B (``baseline``), and the same within
+each movement phase when labels are given (``phases``); fit UMAP on an evenly strided subsample
+(``worker.pipeline.embedding``); hash it all (``fileformat``).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from worker.pipeline.reference.fileformat import assemble, content_hash, metadat
 from worker.pipeline.reference.knn import nn_index
 from worker.pipeline.reference.model import MemberRecording, Progress, Reference, ReferenceParams
 from worker.pipeline.reference.pca import fit_pca, project
+from worker.pipeline.reference.phases import NONE, phase_distances
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +41,8 @@ class _HealthyFrames:
         values: (N, 18) degrees; frame_index: (N,) frame number in its recording.
         subject: (N,) int index into ``subjects``; recording: (N,) int index into ``kept``.
         subjects: the distinct subject ids, sorted.
+        phase: (N,) int8 phase codes (``phases.PHASE_CODES``, -1 none), or None when built
+            without labels.
     """
 
     kept: tuple[MemberRecording, ...]
@@ -48,17 +52,23 @@ class _HealthyFrames:
     subject: np.ndarray
     recording: np.ndarray
     subjects: tuple[str, ...]
+    phase: np.ndarray | None = None
 
 
 def _healthy_frames(
-    members: Sequence[tuple[MemberRecording, AngleTable]], params: ReferenceParams
+    members: Sequence[tuple[MemberRecording, AngleTable]],
+    params: ReferenceParams,
+    phases: Sequence[np.ndarray | None] | None = None,
 ) -> _HealthyFrames:
+    if phases is not None and len(phases) != len(members):
+        raise ValueError(f"phases: {len(phases)} label arrays for {len(members)} members")
     seen: set[str] = set()
     kept: list[MemberRecording] = []
     excluded: list[tuple[str, str]] = []
     rows: list[np.ndarray] = []
     frame_idx: list[np.ndarray] = []
-    for member, table in members:
+    labels: list[np.ndarray] = []
+    for n, (member, table) in enumerate(members):
         if member.recording_id in seen:
             raise ReferenceBuildError(f"Recording {member.recording_id!r} is listed twice.")
         seen.add(member.recording_id)
@@ -77,6 +87,8 @@ def _healthy_frames(
         kept.append(member)
         rows.append(values[ok])
         frame_idx.append(np.flatnonzero(ok))
+        if phases is not None:
+            labels.append(_member_labels(phases[n], len(values), member)[ok])
     subjects = tuple(sorted({m.subject_id for m in kept}))
     if len(subjects) < 2:
         raise ReferenceBuildError(
@@ -97,8 +109,20 @@ def _healthy_frames(
         )
     return _HealthyFrames(
         tuple(kept), tuple(excluded), values, np.concatenate(frame_idx), subject, recording,
-        subjects,
+        subjects, np.concatenate(labels) if phases is not None else None,
     )  # fmt: skip
+
+
+def _member_labels(labels: np.ndarray | None, n: int, member: MemberRecording) -> np.ndarray:
+    """(n,) int8 phase codes of one member's angle-table rows; all NONE without labels."""
+    if labels is None:
+        return np.full(n, NONE, dtype=np.int8)
+    out = np.asarray(labels, dtype=np.int8)
+    if out.shape != (n,):
+        raise ValueError(
+            f"Recording {member.recording_id!r}: {out.shape} phase labels for {n} angle rows"
+        )
+    return out
 
 
 def common_filtering(summaries: Sequence[Mapping[str, Any]]) -> FilterParams:
@@ -144,6 +168,7 @@ def build_reference(
     progress: Progress | None = None,
     version: str | None = None,
     filtering: FilterParams | None = None,
+    phases: Sequence[np.ndarray | None] | None = None,
 ) -> Reference:
     """Build a healthy reference version from healthy recordings' angle tables.
 
@@ -158,6 +183,10 @@ def build_reference(
         filtering: the filter settings the members' angles were computed with (stored; a
             recording is only scored with the same); default the current ``FilterParams()``.
             ``common_filtering(summaries)`` reads them from the members' summary.json.
+        phases: one (T_i,) int8 phase-label array per member (over its angle-table rows:
+            ``phases.read_phase_labels(folder, table.times_s)`` reads movement.json), None for
+            a member without movement analysis (its frames get no phase). None (default) =
+            no labels stored: the reference gives no per-phase scores.
 
     Returns:
         The Reference (not yet saved: see ``save_reference``).
@@ -168,7 +197,7 @@ def build_reference(
     params = params or ReferenceParams()
     if progress:
         progress("features", 0.0)
-    h = _healthy_frames(members, params)
+    h = _healthy_frames(members, params, phases)
     pca = fit_pca(h.values[:, :N_FINGER], params.n_components)
     feats = project(h.values, pca.mean, pca.components)
     log.info(
@@ -180,6 +209,8 @@ def build_reference(
         progress("baseline", 0.0)
     dist = leave_subject_out_distances(feats, h.subject, params.k, progress)
     B, healthy_scores = healthy_baseline(dist, h.recording, len(h.kept))
+    # Per-phase baselines (issue 13): the same leave-subject-out distance within each phase.
+    phase_dist = None if h.phase is None else phase_distances(feats, h.subject, h.phase, params.k)
     if progress:
         progress("umap", 0.0)
     fit_rows = umap_fit_rows(len(feats), params.umap_max_frames)
@@ -211,6 +242,8 @@ def build_reference(
         "healthy_umap": coords,
         "umap_ab": ab,
     }
+    if h.phase is not None and phase_dist is not None:
+        arrays.update(healthy_phase=h.phase, healthy_phase_distance=phase_dist)
     meta = metadata(
         version=version,
         params=params,

@@ -50,6 +50,9 @@ ARRAYS = (
     "healthy_umap",
     "umap_ab",
 )
+# Stored only when present (a reference built before phases existed lacks them; its content
+# hash, over the arrays it has, is unchanged).
+OPTIONAL_ARRAYS = ("healthy_phase", "healthy_phase_distance")
 
 
 def metadata(
@@ -102,9 +105,10 @@ def _ref_metadata(ref: Reference) -> dict[str, Any]:
 
 
 def assemble(meta: dict[str, Any], arrays: dict[str, np.ndarray], digest: str) -> Reference:
-    """The Reference of ``metadata`` + ``ARRAYS`` (copied, made read-only) + its hash."""
+    """The Reference of ``metadata`` + ``ARRAYS`` (+ any ``OPTIONAL_ARRAYS``; copied, made
+    read-only) + its hash."""
     frozen: dict[str, Any] = {}
-    for name in ARRAYS:
+    for name in ARRAYS + tuple(n for n in OPTIONAL_ARRAYS if arrays.get(n) is not None):
         a = np.array(arrays[name], copy=True)
         a.setflags(write=False)
         frozen[name] = a
@@ -122,6 +126,13 @@ def assemble(meta: dict[str, Any], arrays: dict[str, np.ndarray], digest: str) -
         filtering=meta.get("filtering"),
         **frozen,
     )
+
+
+def stored_arrays(ref: Reference) -> dict[str, np.ndarray]:
+    """The arrays of ``ref`` that its file holds (and its hash covers), by name."""
+    arrays = {name: getattr(ref, name) for name in ARRAYS}
+    arrays.update({n: getattr(ref, n) for n in OPTIONAL_ARRAYS if getattr(ref, n) is not None})
+    return arrays
 
 
 def _npy_bytes(a: np.ndarray) -> bytes:
@@ -155,7 +166,7 @@ def save_reference(ref: Reference, path: str | Path) -> None:
             f"{path} already exists; reference versions are immutable, choose a new file."
         )
     meta = _ref_metadata(ref)
-    arrays = {name: getattr(ref, name) for name in ARRAYS}
+    arrays = stored_arrays(ref)
     if content_hash(meta, arrays) != ref.content_hash:
         raise InvalidReferenceError("This reference does not match its own content hash.")
     meta["content_hash"] = ref.content_hash
@@ -165,8 +176,8 @@ def save_reference(ref: Reference, path: str | Path) -> None:
     try:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
             zf.writestr(_entry("meta.json"), json.dumps(meta, indent=1, sort_keys=True))
-            for name in ARRAYS:
-                zf.writestr(_entry(f"{name}.npy"), _npy_bytes(arrays[name]))
+            for name, a in arrays.items():
+                zf.writestr(_entry(f"{name}.npy"), _npy_bytes(a))
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
@@ -196,9 +207,11 @@ def load_reference(path: str | Path) -> Reference:
             meta = json.loads(zf.read("meta.json"))
             if not isinstance(meta, dict) or meta.get("format") != FORMAT:
                 raise foreign
+            present = set(zf.namelist())
+            names = ARRAYS + tuple(n for n in OPTIONAL_ARRAYS if f"{n}.npy" in present)
             arrays = {
                 name: np.load(io.BytesIO(zf.read(f"{name}.npy")), allow_pickle=False)
-                for name in ARRAYS
+                for name in names
             }
     except InvalidReferenceError:
         raise

@@ -103,6 +103,12 @@ class Reference:
         filtering: the keypoint filter settings (``filtering.FilterParams.as_dict``) its
             members' angles were computed with; None = a reference built before settings were
             stored, whose angles were unfiltered (``filtering_params`` reads it as UNFILTERED).
+        healthy_phase: (N,) int8 movement phase of each healthy frame (``phases.PHASE_CODES``,
+            -1 = none/unknown), from its member's movement.json; None = built before phases
+            existed (or without labels): no per-phase scores.
+        healthy_phase_distance: (N,) each healthy frame's leave-subject-out mean k-NN distance
+            to healthy frames of its own phase, degrees (NaN where not computable); None with
+            ``healthy_phase``.
     """
 
     version: str
@@ -129,6 +135,8 @@ class Reference:
     software_version: str
     synthetic: bool
     filtering: dict[str, Any] | None = None
+    healthy_phase: np.ndarray | None = None
+    healthy_phase_distance: np.ndarray | None = None
     _cache: dict[str, NeighbourIndex] = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -150,6 +158,40 @@ class Reference:
             self._cache["knn"] = nn_index(self.healthy_features)
         return self._cache["knn"]
 
+    @property
+    def has_phases(self) -> bool:
+        """The reference stores phase labels (built after phases existed)."""
+        return self.healthy_phase is not None and self.healthy_phase_distance is not None
+
+    def phase_rows(self, code: int) -> np.ndarray:
+        """(n,) rows of ``healthy_features`` in phase ``code`` (none without labels)."""
+        if self.healthy_phase is None:
+            return np.zeros(0, dtype=np.int64)
+        return np.flatnonzero(self.healthy_phase == code)
+
+    def phase_index(self, code: int) -> NeighbourIndex:
+        """The k-NN index over the healthy frames of one phase (built once)."""
+        key = f"phase_knn_{code}"
+        if key not in self._cache:
+            self._cache[key] = nn_index(self.healthy_features[self.phase_rows(code)])
+        return self._cache[key]
+
+    def phase_baselines(self) -> dict[str, Any]:
+        """{phase: ``phases.PhaseBaseline``} (B_p, frames, healthy band); {} without labels."""
+        from worker.pipeline.reference.phases import phase_baselines
+
+        if self.healthy_phase is None or self.healthy_phase_distance is None:
+            return {}
+        return dict(
+            phase_baselines(
+                self.healthy_phase,
+                self.healthy_phase_distance,
+                self.healthy_subject,
+                self.healthy_recording,
+                self.params.min_valid_frames,
+            )
+        )
+
     def umap_index(self) -> NeighbourIndex:
         """The nearest-neighbour index over the UMAP training frames (built once)."""
         if "umap_knn" not in self._cache:
@@ -167,6 +209,8 @@ class Reference:
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready description (no big arrays) for CLIs and admin pages."""
+        baselines = self.phase_baselines()
+        phases = {p: b.as_dict() for p, b in baselines.items()} if baselines else None
         return {
             "version": self.version,
             "content_hash": self.content_hash,
@@ -188,4 +232,6 @@ class Reference:
             },
             "excluded": [{"recording_id": r, "reason": why} for r, why in self.excluded],
             "filtering": self.filtering_params().as_dict(),
+            # per-phase baselines and healthy bands; None = built before phases existed
+            "phases": phases,
         }
