@@ -6,22 +6,23 @@ values are rounded and thinned here so a page carries at most a few thousand poi
 
 from __future__ import annotations
 
-import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from app.angle_labels import LABELS
 from worker.pipeline.kinematics import ANGLE_NAMES, ARM_ANGLES
 
 Figure = dict[str, Any]
 Points = tuple[str, str, np.ndarray | None]  # (label, side, UMAP coordinates (n, 2))
 
 MAX_POINTS = 1500  # points per trace sent to the browser
+SERIES_POINTS = 800  # per angle over time: 18 traces, ≥ 10 Hz for a 60 s test (cycles ~1 Hz)
 SIDE_COLOURS = {"MI": "#d62728", "LI": "#1f77b4", "dominant": "#2ca02c", "non-dominant": "#ff7f0e"}
 SERIES_ANGLES = (*ARM_ANGLES, "index_mcp", "thumb_mcp")
-DISTRIBUTION_ANGLES = (*ARM_ANGLES, "index_mcp", "index_pip", "middle_mcp", "thumb_mcp", "thumb_ip")
 _SYMBOLS = ("circle", "diamond", "square", "triangle-up", "x", "star")
+_SIDE_SYMBOLS = {"MI": "circle", "LI": "diamond", "dominant": "square", "non-dominant": "x"}
 
 
 def thin(n: int, limit: int = MAX_POINTS) -> slice:
@@ -43,31 +44,37 @@ def _layout(title: str, height: int, **extra: Any) -> dict[str, Any]:
 
 
 def angle_series(times_s: np.ndarray, values: np.ndarray, valid: np.ndarray) -> Figure:
-    """Arm angles plus two finger angles over time; invalid frames are gaps.
+    """All 18 angles over time; invalid frames are gaps. The arm angles and two finger angles
+    are shown, the other finger angles one click away in the legend.
 
     Args:
         times_s: (T,) seconds; values: (T, 18) degrees in ANGLE_NAMES order; valid: (T,) bool.
     """
-    step = thin(len(times_s))
+    step = thin(len(times_s), SERIES_POINTS)
     traces = []
-    for name in SERIES_ANGLES:
+    for name in (*SERIES_ANGLES, *(n for n in ANGLE_NAMES if n not in SERIES_ANGLES)):
         y = np.where(valid, values[:, ANGLE_NAMES.index(name)], np.nan)[step]
-        traces.append(
-            {
-                "type": "scattergl",
-                "mode": "lines",
-                "name": name,
-                "x": to_list(times_s[step]),
-                "y": to_list(y),
-            }
-        )
+        trace = {
+            "type": "scattergl",
+            "mode": "lines",
+            "name": LABELS[name],
+            "x": to_list(times_s[step]),
+            "y": to_list(y),
+        }
+        if name not in SERIES_ANGLES:
+            trace["visible"] = "legendonly"
+        traces.append(trace)
     layout = _layout(
-        "Joint angles over time",
-        360,
+        "Joint angles over time (select an angle in the legend to show or hide it)",
+        420,
         xaxis={"title": {"text": "time (s)"}},
-        yaxis={"title": {"text": "degrees"}},
+        yaxis={"title": {"text": "degrees (0 = straight)"}},
     )
-    return {"data": traces, "layout": layout}
+    alt = (
+        f"18 angles over {float(times_s[-1]) if len(times_s) else 0:.0f} s; shown: "
+        f"{', '.join(LABELS[n] for n in SERIES_ANGLES)}; the full table is in angles.csv."
+    )
+    return {"data": traces, "layout": layout, "alt": alt}
 
 
 def umap_overlay(
@@ -76,10 +83,13 @@ def umap_overlay(
     *,
     version: str,
     per_trace: int = MAX_POINTS,
+    colours: Sequence[str | None] | None = None,
 ) -> Figure | None:
     """The healthy UMAP (M, 2) in grey, each (label, side, coords (n, 2)) on top.
 
     None when there is nothing to draw; each overlay keeps at most ``per_trace`` points.
+    ``colours`` (one per point set) overrides the colour by side, e.g. one colour per visit;
+    the marker symbol then tells the sides apart.
     """
     if healthy is None and not any(xy is not None for _, _, xy in points):
         return None
@@ -99,12 +109,9 @@ def umap_overlay(
         if xy is None or len(xy) == 0:
             continue
         xy = xy[thin(len(xy), per_trace)]
-        marker = {
-            "size": 4,
-            "symbol": _SYMBOLS[k % len(_SYMBOLS)],
-            "color": SIDE_COLOURS.get(side),
-            "opacity": 0.7,
-        }
+        colour = colours[k] if colours is not None else SIDE_COLOURS.get(side)
+        symbol = _SIDE_SYMBOLS.get(side, "circle") if colours is not None else _SYMBOLS[k % 6]
+        marker = {"size": 4, "symbol": symbol, "color": colour, "opacity": 0.7}
         traces.append(
             {
                 "type": "scattergl",
@@ -118,106 +125,18 @@ def umap_overlay(
     layout = {
         "title": {"text": f"UMAP: frames on the healthy reference ({version})"},
         "height": 480,
-        "xaxis": {"title": {"text": "UMAP 1"}},
-        "yaxis": {"title": {"text": "UMAP 2"}},
+        "xaxis": {"title": {"text": "UMAP 1 (unitless)"}},
+        "yaxis": {"title": {"text": "UMAP 2 (unitless)"}},
+        "legend": {"itemsizing": "constant"},
         "margin": {"t": 40},
     }
-    return {"data": traces, "layout": layout}
-
-
-def _side_lines(
-    by_side: Mapping[str, tuple[Sequence[str], Sequence[Any]]],
-) -> list[dict[str, Any]]:
-    return [
-        {
-            "type": "scatter",
-            "mode": "lines+markers",
-            "name": side,
-            "x": list(x),
-            "y": list(y),
-            "line": {"color": SIDE_COLOURS.get(side)},
-        }
-        for side, (x, y) in sorted(by_side.items())
-    ]
-
-
-def scores_over_visits(
-    by_side: dict[str, tuple[list[str], list[float]]], span: list[str]
-) -> Figure:
-    """Score per side (side -> (ISO dates, scores)) with the healthy line at 1 over ``span``."""
-    healthy_line = {
-        "type": "scatter",
-        "mode": "lines",
-        "name": "healthy ≈ 1",
-        "x": span,
-        "y": [1, 1],
-        "line": {"dash": "dot", "color": "grey"},
-    }
-    layout = _layout(
-        "Deviation score per side over visits",
-        340,
-        yaxis={"title": {"text": "score (D / B)"}, "rangemode": "tozero"},
+    shown = [p[0] for p in points if p[2] is not None and len(p[2])]
+    alt = (
+        f"Map of movement frames: {len(shown)} recording(s) ({', '.join(shown) or 'none'}) over "
+        f"{'the grey cloud of healthy frames' if healthy is not None else 'no healthy frames'}. "
+        "Nearby points are similar postures; the axes have no unit."
     )
-    return {"data": [*_side_lines(by_side), healthy_line], "layout": layout}
-
-
-def blocks_over_visits(by_side: dict[str, tuple[list[str], list[int]]]) -> Figure:
-    """Blocks moved per side (side -> (ISO dates, counts))."""
-    layout = _layout(
-        "Blocks moved per side over visits",
-        340,
-        yaxis={"title": {"text": "blocks / 60 s"}, "rangemode": "tozero"},
-    )
-    return {"data": _side_lines(by_side), "layout": layout}
-
-
-def angle_distributions(
-    patient: dict[str, list[np.ndarray]], healthy: np.ndarray | None
-) -> Figure | None:
-    """Box plots per angle: healthy (N, 18) vs each side's valid frames (side -> [(n, 18)]).
-
-    Quartiles and 5th/95th-percentile whiskers are computed here, so the page carries a few
-    numbers per box rather than every frame.
-    """
-    if not patient and healthy is None:
-        return None
-    names = list(DISTRIBUTION_ANGLES)
-    cols = [ANGLE_NAMES.index(n) for n in names]
-    groups: list[tuple[str, np.ndarray, str | None]] = []
-    if healthy is not None and len(healthy):
-        groups.append(("healthy", healthy, "#7f7f7f"))
-    for side, arrays in sorted(patient.items()):
-        if arrays:
-            groups.append((side, np.concatenate(arrays), SIDE_COLOURS.get(side)))
-    traces = []
-    for label, vals, colour in groups:
-        sub = vals[:, cols].astype(np.float64)
-        if not np.isfinite(sub).any():
-            continue
-        with np.errstate(all="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN column is a gap
-            q = np.nanpercentile(sub, [5, 25, 50, 75, 95], axis=0)
-        traces.append(
-            {
-                "type": "box",
-                "name": label,
-                "x": names,
-                "q1": to_list(q[1]),
-                "median": to_list(q[2]),
-                "q3": to_list(q[3]),
-                "lowerfence": to_list(q[0]),
-                "upperfence": to_list(q[4]),
-                "marker": {"color": colour},
-            }
-        )
-    layout = {
-        "title": {"text": "Joint-angle distributions vs healthy (5–95 %)"},
-        "boxmode": "group",
-        "height": 420,
-        "yaxis": {"title": {"text": "degrees"}},
-        "margin": {"t": 40},
-    }
-    return {"data": traces, "layout": layout}
+    return {"data": traces, "layout": layout, "alt": alt}
 
 
 def explained_variance(ratio: Sequence[float]) -> Figure | None:
@@ -230,7 +149,14 @@ def explained_variance(ratio: Sequence[float]) -> Figure | None:
             {"type": "bar", "name": "per component", "x": x, "y": list(ratio)},
             {"type": "scatter", "name": "cumulative", "x": x, "y": np.cumsum(ratio).tolist()},
         ],
-        "layout": _layout("PCA explained variance (finger angles)", 300),
+        "layout": _layout(
+            "PCA explained variance (finger angles)",
+            300,
+            xaxis={"title": {"text": "principal component"}, "dtick": 1},
+            yaxis={"title": {"text": "fraction of finger-angle variance"}, "rangemode": "tozero"},
+        ),
+        "alt": f"{len(ratio)} components; together they explain {100 * sum(ratio):.0f} % of "
+        "the healthy finger-angle variance.",
     }
 
 
@@ -242,5 +168,10 @@ def healthy_scores(scores: np.ndarray) -> Figure:
         "nbinsx": 30,
         "name": "healthy recordings",
     }
-    layout = _layout("Healthy leave-subject-out scores", 300, xaxis={"title": {"text": "score"}})
-    return {"data": [trace], "layout": layout}
+    layout = _layout(
+        "Healthy leave-subject-out scores",
+        300,
+        xaxis={"title": {"text": "score (D / B, unitless)"}},
+        yaxis={"title": {"text": "healthy recordings"}},
+    )
+    return {"data": [trace], "layout": layout, "alt": f"{np.size(scores)} healthy recordings."}

@@ -318,6 +318,10 @@ async def _run(base: str, args: argparse.Namespace, counts: dict[str, int], pid:
                 f"/patients/{rng.randint(1, counts['patients'])}/report"
                 for _ in range(args.requests)
             ],
+            "visit comparison": [
+                f"/patients/{rng.randint(1, counts['patients'])}/compare"
+                for _ in range(args.requests)
+            ],
             "recording page": [
                 f"/recordings/{rng.randint(7, n_rec)}" for _ in range(args.requests)
             ],

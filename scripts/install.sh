@@ -41,5 +41,14 @@ fi
   || { echo "install.sh: the environment in $VENV is broken" >&2; exit 1; }
 # plotly.js for the dashboard, served from static/ (no CDN: clinics may be offline). The app also
 # copies it on start when missing (app/assets.py); this makes a fresh install complete offline.
+# axe-core for the accessibility test (tests/web/test_a11y.py), from npm into the venv.
+if [ "$WITH_TEST" = 1 ] && [ ! -f "$VENV/npm/node_modules/axe-core/axe.min.js" ]; then
+  if command -v npm >/dev/null; then
+    npm install --silent --no-audit --no-fund --prefix "$VENV/npm" axe-core@4.14.1 >/dev/null \
+      || echo "install.sh: could not install axe-core from npm (test_a11y will skip)" >&2
+  else
+    echo "install.sh: npm is missing: the accessibility test will skip" >&2
+  fi
+fi
 "$VENV/bin/python" -c "from app.assets import ensure_plotly; assert ensure_plotly()" \
   || echo "install.sh: could not copy plotly.min.js into static/vendor" >&2

@@ -17,6 +17,36 @@
     if (isFinite(pct)) el.style.width = Math.max(0, Math.min(100, pct)) + "%";
   });
 
+  // Print buttons (no inline onclick under the CSP).
+  document.querySelectorAll("[data-print]").forEach(function (b) {
+    b.addEventListener("click", function () { window.print(); });
+  });
+
+  // Upload defaults: the tested hand is the patient's affected one (side MI), and choosing the
+  // other hand sets LI; without an affected side, the dominant hand is preselected.
+  const defaults = document.getElementById("upload-defaults");
+  const handSel = document.querySelector("#upload-form select[name=hand]");
+  const sideSel = document.querySelector("#upload-form select[name=side]");
+  if (defaults && handSel) {
+    const affected = defaults.dataset.affected;
+    const first = affected || defaults.dataset.dominant;
+    if (first) handSel.value = first;
+    const follow = function () {
+      if (affected && sideSel) sideSel.value = handSel.value === affected ? "MI" : "LI";
+    };
+    follow();
+    handSel.addEventListener("change", follow);
+  }
+
+  // The upload bar (in the upload form) is a progress bar for assistive technology too.
+  document.querySelectorAll(".upload-bar").forEach(function (b) {
+    b.setAttribute("role", "progressbar");
+    b.setAttribute("aria-label", "Upload progress");
+    b.setAttribute("aria-valuemin", "0");
+    b.setAttribute("aria-valuemax", "100");
+    b.setAttribute("aria-valuenow", "0");
+  });
+
   // Upload: the raw file is the request body (the server streams it to disk); fields in the URL.
   const form = document.getElementById("upload-form");
   if (form) {
@@ -39,7 +69,9 @@
       xhr.setRequestHeader("Content-Type", "application/octet-stream");
       xhr.setRequestHeader("Accept", "application/json");
       xhr.upload.onprogress = function (e) {
-        if (e.lengthComputable) bar.style.width = (100 * e.loaded / e.total).toFixed(1) + "%";
+        if (!e.lengthComputable) return;
+        bar.style.width = (100 * e.loaded / e.total).toFixed(1) + "%";
+        if (bar.parentElement) bar.parentElement.setAttribute("aria-valuenow", (100 * e.loaded / e.total).toFixed(0));
       };
       xhr.onload = function () {
         let body = {};
@@ -64,12 +96,14 @@
   const status = document.getElementById("status");
   if (status && !["done", "failed"].includes(status.dataset.status)) {
     const fill = status.querySelector(".fill");
+    const bar = status.querySelector("[role=progressbar]");
     const label = document.getElementById("status-label");
     const tick = function () {
       fetch(status.dataset.url, {headers: {Accept: "application/json"}, credentials: "same-origin"})
         .then(r => r.json())
         .then(s => {
           fill.style.width = (100 * s.progress).toFixed(0) + "%";
+          if (bar) bar.setAttribute("aria-valuenow", (100 * s.progress).toFixed(0));
           fill.className = "fill " + s.status;
           label.textContent = s.label;
           status.dataset.status = s.status;
@@ -80,7 +114,7 @@
     setTimeout(tick, 500);
   }
 
-  // Figures: every .plot carries its figure as JSON.
+  // Figures: every .plot carries its figure as JSON. Printing redraws them to the page width.
   window.addEventListener("load", function () {
     if (!window.Plotly) return;
     document.querySelectorAll(".plot[data-figure]").forEach(function (el) {
@@ -89,4 +123,12 @@
       el.dataset.rendered = "1";
     });
   });
+  const resizePlots = function () {
+    if (!window.Plotly) return;
+    document.querySelectorAll(".plot[data-rendered]").forEach(function (el) {
+      window.Plotly.Plots.resize(el);
+    });
+  };
+  window.addEventListener("beforeprint", resizePlots);
+  window.addEventListener("afterprint", resizePlots);
 })();

@@ -10,7 +10,7 @@ from fastapi.responses import RedirectResponse, Response
 
 from app.deps import CsrfDep, CurrentUser, FormDep, PatientDep, SessionDep, VisitDep
 from app.schemas import FormError, PatientForm, VisitForm
-from app.services import audit, calibration, patients
+from app.services import audit, calibration, patients, results
 from app.templating import flash, render
 
 router = APIRouter(dependencies=[CsrfDep])
@@ -27,7 +27,10 @@ def patient_list(
 ) -> Response:
     rows, total = patients.search_patients(session, q=q, limit=PAGE, offset=(page - 1) * PAGE)
     pages = max(1, -(-total // PAGE))
-    ctx = {"rows": rows, "q": q, "page": page, "pages": pages, "total": total}
+    trends = patients.latest_scores(session, patient_ids=[r.patient.id for r in rows])
+    band = results.healthy_range(results.active_reference(session))
+    ctx = {"rows": rows, "q": q, "page": page, "pages": pages, "total": total,
+           "trends": trends, "mdc": band.mdc if band else None}  # fmt: skip
     return render(request, "patients.html", ctx)
 
 

@@ -8,10 +8,13 @@ from dataclasses import dataclass
 from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session
 
-from app.models import Patient, Visit
+from app.models import Patient, Recording, ReferenceSet, RefStatus, Score, Visit
 from app.schemas import FormError, PatientForm, VisitForm
 
-__all__ = ["FormError", "PatientRow", "save_patient", "save_visit", "search_patients"]
+__all__ = [
+    "FormError", "PatientRow", "Trend", "latest_scores", "save_patient", "save_visit",
+    "search_patients",
+]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -67,6 +70,47 @@ def search_patients(
     )
     rows = [PatientRow(p, n or 0, last) for p, n, last in session.execute(q_rows)]
     return rows, total
+
+
+@dataclass(frozen=True)
+class Trend:
+    """A patient's latest score on one side and its change from that side's previous visit."""
+
+    side: str
+    score: float
+    date: dt.date
+    delta: float | None  # None: only one scored visit
+
+
+def latest_scores(session: Session, *, patient_ids: list[int]) -> dict[int, Trend]:
+    """The latest score against the active reference per patient (the more impaired side when
+    it was recorded, else any), with its change from the previous visit; one query."""
+    if not patient_ids:
+        return {}
+    q = (
+        select(Visit.patient_id, Visit.date, Recording.side, Recording.hand, Score.ratio)
+        .join(Recording, Recording.visit_id == Visit.id)
+        .join(Score, Score.recording_id == Recording.id)
+        .join(ReferenceSet, ReferenceSet.id == Score.reference_set_id)
+        .where(
+            Visit.patient_id.in_(patient_ids),
+            ReferenceSet.status == RefStatus.active.value,
+            Score.ratio.is_not(None),
+        )
+        .order_by(Visit.patient_id, Visit.date, Recording.id)
+    )
+    series: dict[tuple[int, str], list[tuple[dt.date, float]]] = {}
+    for pid, day, side, hand, ratio in session.execute(q):
+        if ratio is not None:
+            series.setdefault((pid, side or hand), []).append((day, float(ratio)))
+    out: dict[int, Trend] = {}
+    for (pid, side), pts in sorted(series.items(), key=lambda kv: kv[0][1] != "MI"):
+        if pid in out:
+            continue  # MI sorts first: the affected side's trend is the one listed
+        day, score = pts[-1]
+        delta = score - pts[-2][1] if len(pts) > 1 else None
+        out[pid] = Trend(side, score, day, delta)
+    return out
 
 
 def save_visit(

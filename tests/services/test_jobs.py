@@ -90,7 +90,7 @@ def test_scoring_keeps_reference_version(
     assert db.query(Score).count() == 4  # re-scoring replaces, never duplicates
     auth.login()  # the pages on the embedded default (SQLite)
     page = client.get(f"/patients/{patient.id}/report").text
-    for plot in ("score-plot", "blocks-plot", "umap-plot", "dist-plot"):
+    for plot in ("score-plot", "blocks-plot", "umap-plot", "arm-plot"):
         assert f'id="{plot}"' in page
     assert "R-SYN-TEST" in page and "SYNTHETIC" in page
     rec_page = client.get(f"/recordings/{mi[0].recording_id}").text

@@ -129,7 +129,7 @@ def test_demo_dashboard_screenshots(
     page.click("button[type=submit]")
     page.wait_for_url("**/patients")
     page.goto(f"{live_server}/patients/{patient.id}/report")
-    for plot in ("score-plot", "blocks-plot", "umap-plot", "dist-plot"):
+    for plot in ("score-plot", "blocks-plot", "umap-plot", "arm-plot", "finger-plot"):
         page.wait_for_selector(f"#{plot}[data-rendered='1'] .main-svg", timeout=30_000)
     assert "SYNTHETIC" in page.inner_text("h1")
     assert "WebGL is not supported" not in page.inner_text("#umap-plot")  # scattergl drew
@@ -140,3 +140,66 @@ def test_demo_dashboard_screenshots(
     page.screenshot(path=str(artifacts_dir / "web-reference.png"), full_page=True)
     page.goto(f"{live_server}/admin/users")
     assert violations == []
+
+
+def test_therapist_reads_a_three_visit_report(
+    db: Any, auth: Any, live_server: str, page: Any, artifacts_dir: Path,
+    active_reference: Any, tmp_path: Path,
+) -> None:  # fmt: skip
+    """The report of three visits says what the score means, where healthy is, what change
+    is noise, shows per-visit angles, the norms line and a two-visit comparison, and prints."""
+    from worker.pipeline.kinematics import ANGLE_NAMES
+
+    from .report_seed import seed_patient
+
+    out = artifacts_dir / "report-walk"
+    out.mkdir(exist_ok=True)
+    patient = seed_patient(db, tmp_path, noise={n: 0.5 for n in ANGLE_NAMES} | {"trunk": 40.0})
+    auth.make_user("therapist", "walk@clinic.test")
+    page.goto(f"{live_server}/login")
+    page.fill("input[name=email]", "walk@clinic.test")
+    page.fill("input[name=password]", PASSWORD)
+    page.click("button[type=submit]")
+    page.wait_for_url("**/patients")
+    assert page.locator("#patients td.latest-score").first.inner_text().strip()[0].isdigit()
+    page.click(f"text={patient.code}")
+    page.click("text=Report across visits")
+    page.wait_for_selector("#score-plot[data-rendered='1'] .main-svg", timeout=30_000)
+    page.screenshot(path=str(out / "1-report.png"), full_page=True)
+
+    assert "times as far from the most similar healthy movement" in page.inner_text(
+        "#score-sentence"
+    )
+    assert "Healthy range:" in page.inner_text("#healthy-band")
+    legend = page.locator("#score-plot .legend").text_content() or ""
+    assert "healthy range" in legend and "healthy median" in legend  # the band is drawn
+    assert page.locator("#score-plot .scatterlayer .trace").count() >= 3  # MI, band, median
+    assert "more than noise: ±" in page.inner_text("#noise-threshold")
+    assert page.inner_text("#score-series").count("→") == 2
+    page.wait_for_selector("#arm-plot[data-rendered='1'] .main-svg", timeout=30_000)
+    assert "trunk flexion from vertical" in page.inner_text("#arm-plot")
+    headers = page.locator("#angle-table thead th").all_inner_texts()
+    assert len(headers) == 4  # the angle, then one column per visit
+    assert page.locator("#angle-table tbody tr").count() == 18
+    assert "index finger PIP flexion" in page.inner_text("#angle-table")
+    assert "Norms not available in this version." in page.inner_text("#norms")
+    assert "Mathiowetz" in page.inner_text("#norms-citations")
+    cmp_text = page.inner_text("#compare-table")
+    assert "FMA-UE" in cmp_text and "Score, MI" in cmp_text and "Blocks in 60 s, MI" in cmp_text
+    page.click("#compare-angles-MI >> xpath=ancestor::details/summary")
+    assert "within noise" in page.inner_text("#compare-angles-MI")  # trunk: under 40°
+    page.click("#compare-full")
+    page.wait_for_selector("#umap-plot[data-rendered='1'] .main-svg", timeout=30_000)
+    assert page.locator("#umap-plot .legend .traces").count() == 3  # healthy + two visits
+    page.screenshot(path=str(out / "2-compare.png"), full_page=True)
+
+    page.go_back()
+    page.wait_for_selector("#score-plot[data-rendered='1']", timeout=30_000)
+    page.emulate_media(media="print")
+    assert page.locator("nav.top").is_hidden() and page.locator("#print").is_hidden()
+    assert page.locator("#score-meaning").is_visible() and page.locator(".print-only").is_visible()
+    page.screenshot(path=str(out / "3-print.png"), full_page=True)
+    for fmt in ("A4", "Letter"):
+        pdf = out / f"report-{fmt}.pdf"
+        page.pdf(path=str(pdf), format=fmt, print_background=True)
+        assert pdf.read_bytes()[:5] == b"%PDF-" and pdf.stat().st_size > 20_000
