@@ -1,12 +1,16 @@
-"""Pictures of an analysis: skeleton overlays on frames and the angle time-series plot."""
+"""Pictures of an analysis: skeleton overlays on frames (faces blurred) and the angle time-series
+plot."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from worker.pipeline import faces
 from worker.pipeline.kinematics import ANGLE_NAMES, Angles
 from worker.pipeline.pose.base import BODY_INDEX, PoseSequence
 
@@ -60,18 +64,55 @@ def save_overlays(
     pose: PoseSequence,
     valid: np.ndarray,
     count: int = 4,
+    faces_params: faces.FaceBlurParams | None = None,
 ) -> list[str]:
-    """Write up to ``count`` overlay PNGs, preferring fully tracked frames. Returns file names."""
+    """Write up to ``count`` overlay PNGs, faces blurred (``write_overlays``); their names."""
+    return [name for name, _ in write_overlays(folder, previews, pose, valid, count, faces_params)]
+
+
+def write_overlays(
+    folder: Path,
+    previews: list[tuple[int, np.ndarray]],
+    pose: PoseSequence,
+    valid: np.ndarray,
+    count: int = 4,
+    faces_params: faces.FaceBlurParams | None = None,
+    extra_regions: Mapping[int, Sequence[faces.Box]] | None = None,
+) -> list[tuple[str, int]]:
+    """Write up to ``count`` overlay PNGs, preferring fully tracked frames, every face blurred.
+
+    Faces are blurred before the skeleton is drawn (the drawing stays sharp): those the face
+    detectors find, the patient's head derived from the frame's body keypoints, and
+    ``extra_regions`` (frame index -> boxes in full-size pixels, e.g. other people's heads).
+
+    Args:
+        previews: (frame index, (h, w, 3) uint8 RGB) pairs, possibly downscaled.
+        faces_params: face detection and blurring (``params.enabled`` False: no blurring).
+
+    Returns:
+        (file name, number of regions blurred) per image written.
+    """
     folder.mkdir(parents=True, exist_ok=True)
+    params = faces_params or faces.FaceBlurParams()
     by_index = {i: rgb for i, rgb in previews if i < len(pose)}
     ranked = sorted(by_index, key=lambda i: (not valid[i], i))[:count]
-    names: list[str] = []
+    written: list[tuple[str, int]] = []
     for i in sorted(ranked):
-        img = draw_overlay(by_index[i], pose.body_image[i], pose.hand_image[i], pose.image_size)
+        rgb = by_index[i]
+        s = rgb.shape[1] / pose.image_size[0]
+        heads = [faces.head_box(pose.body_image[i], s)]
+        heads += [faces.scale_box(b, s) for b in (extra_regions or {}).get(i, ())]
+        plain = replace(params, verify=False)  # checked below, with the skeleton drawn
+        rgb, regions = faces.blur_faces(rgb, [h for h in heads if h is not None], plain)
+        img = draw_overlay(rgb, pose.body_image[i], pose.hand_image[i], pose.image_size)
+        if params.enabled and params.verify:
+            again = faces.recheck(img, rgb, regions, params)
+            if again is not rgb:
+                img = draw_overlay(again, pose.body_image[i], pose.hand_image[i], pose.image_size)
         name = f"frame_{i:05d}.png"
         cv2.imwrite(str(folder / name), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
-        names.append(name)
-    return names
+        written.append((name, len(regions)))
+    return written
 
 
 def plot_angles(path: Path, angles: Angles, title: str = "") -> None:
