@@ -43,6 +43,8 @@ HEADERS = {
     "Cross-Origin-Resource-Policy": "same-origin",
     "Permissions-Policy": "camera=(), microphone=(), geolocation=(), payment=(), usb=()",
 }
+# The phone capture page (``/visits/{id}/capture``) needs the camera and the motion sensors.
+CAPTURE_PERMISSIONS = "camera=(self), microphone=(), geolocation=(), payment=(), usb=()"
 HSTS = "max-age=31536000; includeSubDomains"
 STATIC_PREFIX = "/static/"
 
@@ -63,6 +65,8 @@ class SecurityHeadersMiddleware:
                 headers = MutableHeaders(scope=message)
                 for name, value in HEADERS.items():
                     headers[name] = value
+                if scope["path"].endswith("/capture"):
+                    headers["Permissions-Policy"] = CAPTURE_PERMISSIONS
                 if not cacheable:
                     headers["Cache-Control"] = "no-store"
                     headers["Pragma"] = "no-cache"

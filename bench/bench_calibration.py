@@ -1,10 +1,12 @@
 """Calibration cost per recording vs the pose stage (target: calibration ≤ 10 % of pose time).
 
-Makes a 1080p clip from a rendered BBT scene (the patient's arm moving over the box), runs the
-automatic calibration on it (sampled frames: at most 30, decoded through decode.iter_frames),
+Makes a 1080p clip from a rendered BBT scene (synthetic: the patient's arm moving over the box),
+runs the calibration stage on it as a job does (``analyze_file.calibrate``: the box, then the
+marker when the box is not trusted; sampled frames: at most 30, decoded through
+decode.iter_frames),
 and times the pose backend on a sample of the same frames, scaled to the whole recording.
 
-    .venv/bin/python bench/bench_calibration.py [--seconds 20] [--pose-frames 30] [--seed 5]
+    .venv/bin/python bench/bench_calibration.py [--seconds 60] [--pose-frames 30] [--seed 5]
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import cv2
 import numpy as np
 
 from worker.pipeline import decode, video
-from worker.pipeline.calibration import calibrate_video
+from worker.pipeline.analyze_file import calibrate
 from worker.pipeline.calibration.scenes import SceneParams, paint_arm, render_scene
 from worker.pipeline.pose.base import create_estimator
 from worker.pipeline.video import TIMELINE_FPS
@@ -42,7 +44,7 @@ def make_clip(path: Path, seconds: float, seed: int) -> tuple[float, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--pose-frames", type=int, default=30)
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--backend", default="mediapipe")
@@ -53,7 +55,7 @@ def main() -> None:
         pitch, roll = make_clip(clip, args.seconds, args.seed)
         info = video.probe(clip)
         t0 = time.perf_counter()
-        cal = calibrate_video(clip, info)
+        cal = calibrate(clip, info)
         calib_s = time.perf_counter() - t0
 
         est = create_estimator(args.backend)
@@ -71,7 +73,7 @@ def main() -> None:
         ("recording", f"{info.width}x{info.height}, {info.duration_s:.1f} s, {total} frames"),
         ("true pitch / roll (deg)", f"{pitch:.2f} / {roll:.2f}"),
         ("estimated pitch / roll (deg)", f"{cal.pitch_deg:.2f} / {cal.roll_deg:.2f}"),
-        ("confidence", f"{cal.confidence:.2f}"),
+        ("method / confidence / trusted", f"{cal.method} / {cal.confidence:.2f} / {cal.trusted}"),
         ("calibration frames used", str(cal.details.get("frames_used"))),
         ("calibration s (decode + masks + fit)", f"{calib_s:.2f}"),
         ("  of which masks + fit s", f"{cal.details.get('seconds', float('nan')):.2f}"),

@@ -22,6 +22,8 @@
   const field = document.getElementById("calib-corners");
   const count = document.getElementById("calib-count");
   const submit = document.getElementById("calib-submit");
+  const next = document.getElementById("calib-next");
+  const ORDER = ["front-left", "front-right", "back-right", "back-left"];
 
   function draw() {
     while (clicks.firstChild) clicks.removeChild(clicks.firstChild);
@@ -48,6 +50,7 @@
     const sx = img.naturalWidth / vb.width, sy = img.naturalHeight / vb.height;
     field.value = points.map(p => (p[0] * sx).toFixed(1) + "," + (p[1] * sy).toFixed(1)).join(",");
     count.textContent = String(points.length);
+    if (next) next.textContent = points.length < 4 ? ORDER[points.length] : "done";
     submit.disabled = points.length !== 4;
   }
 

@@ -1,7 +1,8 @@
 """``bbt calibrate VIDEO_OR_IMAGE [--method auto|marker|corners|setup] [--corners x1,y1,...]``.
 
-Prints one JSON object: pitch_deg, roll_deg, confidence, method, best_frame and the overlay
-details (box outline, horizon) in image pixels. ``--save-setup FILE --name NAME`` also stores the
+Prints one JSON object: pitch_deg, roll_deg, confidence, trusted (only a trusted estimate is
+applied to a recording's angles), reason, method, best_frame and the overlay details (box
+outline, horizon) in image pixels. ``--save-setup FILE --name NAME`` also stores the
 result as a camera setup; ``--method setup --setup FILE`` reuses one for another recording.
 """
 
@@ -70,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
         "pitch_deg": None if cal.pitch_deg is None else round(cal.pitch_deg, 3),
         "roll_deg": round(cal.roll_deg, 3),
         "confidence": cal.confidence,
+        "trusted": bool(cal.trusted),
+        "reason": cal.details.get("reason"),
         "method": cal.method,
         "best_frame": cal.details.get("best_frame"),
         "details": cal.details,

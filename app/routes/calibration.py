@@ -20,7 +20,7 @@ from app.deps import (
     SessionDep,
     SettingsDep,
 )
-from app.services import audit, calibration, jobs
+from app.services import audit, calibration, face_privacy, jobs
 from app.services.calibration import CalibrationFormError
 from app.templating import flash, render
 
@@ -38,6 +38,7 @@ def calibration_frame(settings: SettingsDep, rec: RecordingDep) -> Response:
     path = calibration.frame_path(rec, settings, extract=True)
     if path is None:
         raise HTTPException(404, "This recording has no calibration frame.")
+    path = face_privacy.served_image(path, path.parent, settings)
     return FileResponse(path, media_type="image/jpeg", headers={"Cache-Control": "no-cache"})
 
 
@@ -72,6 +73,43 @@ async def calibrate_by_hand(
         jobs.enqueue_scoring(recording_id=rec.id, reference_set_id=ref_id)
         message += " The score is being recomputed against the active reference."
     log.info("recording %s calibrated by hand", rec.id)
+    flash(request, message)
+    return back
+
+
+@router.post("/recordings/{recording_id}/calibration/setup")
+async def calibrate_from_setup(
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    user: CurrentUser,
+    rec: RecordingDep,
+    form: FormDep,
+) -> Response:
+    """A saved camera setup applied to this recording: angles recalibrated, score re-queued."""
+    back = RedirectResponse(f"/recordings/{rec.id}#calibration", status_code=303)
+    try:
+        setup_id = int(_field(form, "setup_id"))
+    except ValueError:
+        flash(request, "Choose a camera setup to apply.", "error")
+        return back
+    try:
+        cal = await run_in_threadpool(
+            partial(calibration.apply_setup_calibration, session, recording=rec,
+                    setup_id=setup_id, settings=settings)
+        )  # fmt: skip
+    except CalibrationFormError as exc:
+        session.rollback()
+        flash(request, f"Camera setup not applied: {exc.message}", "error")
+        return back
+    audit.record(session, user=user, action="calibrate", object_type="recording",
+                 object_id=rec.id, detail=f"setup {setup_id}")  # fmt: skip
+    ref_id = calibration.rescore_target(session, recording=rec)
+    session.commit()
+    message = f"Calibrated from the camera setup: pitch {cal.pitch_deg:.1f}°."
+    if ref_id is not None:
+        jobs.enqueue_scoring(recording_id=rec.id, reference_set_id=ref_id)
+        message += " The score is being recomputed against the active reference."
     flash(request, message)
     return back
 

@@ -15,9 +15,7 @@ import os
 import re
 import secrets
 import shutil
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from sqlalchemy import select
@@ -28,8 +26,6 @@ from app.config import Settings
 from app.models import CameraSetup, Recording, RecordingCalibration, Status, User
 from app.services import analyses
 from worker.pipeline import artifacts
-from worker.pipeline.calibration import AUTOMATIC_METHODS
-from worker.pipeline.camera import LOW_CONFIDENCE
 from worker.pipeline.camera import Calibration as PipelineCalibration
 
 log = logging.getLogger(__name__)
@@ -47,7 +43,7 @@ def analysis_folder(recording: Recording, settings: Settings) -> Path | None:
     return storage.media_path(recording.artifact_dir, settings) if recording.artifact_dir else None
 
 
-def _video(recording: Recording, settings: Settings) -> Path | None:
+def stored_video(recording: Recording, settings: Settings) -> Path | None:
     path = storage.media_path(recording.video_path, settings) if recording.video_path else None
     return path if path is not None and path.is_file() else None
 
@@ -64,7 +60,7 @@ def frame_path(recording: Recording, settings: Settings, *, extract: bool = Fals
     path = folder / artifacts.CALIBRATION_FRAME
     if path.is_file():
         return path
-    video_path = _video(recording, settings)
+    video_path = stored_video(recording, settings)
     if not extract or video_path is None:
         return None
     from worker.pipeline import video
@@ -78,81 +74,6 @@ def frame_path(recording: Recording, settings: Settings, *, extract: bool = Fals
         return None
     rgb = calibration_frame(video_path, info, PipelineCalibration(None, details=details))
     return artifacts.write_calibration_frame(rgb, folder) if rgb is not None else None
-
-
-@dataclass(frozen=True)
-class CalibrationView:
-    """What the recording page shows about the calibration."""
-
-    method: str
-    pitch_deg: float | None
-    roll_deg: float | None
-    confidence: float | None
-    needs_manual: bool
-    banner: str | None
-    has_frame: bool
-    image_size: tuple[int, int] | None  # the overlay's pixel space (the frame's, in practice)
-    box_points: str  # SVG polygon points "x,y x,y ..." in image pixels, "" when none
-    horizon: tuple[float, float, float, float] | None  # x1, y1, x2, y2 in image pixels
-    can_calibrate: bool
-    setup_name: str | None
-
-
-def _size(details: dict[str, Any]) -> tuple[int, int] | None:
-    """The pixel space of the overlay's coordinates; None = the frame's own (set by the page)."""
-    size = details.get("image_size")
-    if size and len(size) == 2 and size[0] and size[1]:
-        return int(size[0]), int(size[1])
-    return None
-
-
-def calibration_view(*, recording: Recording, settings: Settings) -> CalibrationView:
-    cal = recording.calibration
-    details: dict[str, Any] = dict(cal.details or {}) if cal else {}
-    method = cal.method if cal else "uncalibrated"
-    pitch = cal.pitch_deg if cal else None
-    conf = cal.confidence if cal else None
-    banner = None
-    if pitch is None:
-        banner = (
-            "This recording is uncalibrated: the camera pitch is unknown, so the trunk angle is "
-            "relative to the camera, not to gravity. Calibrate it by hand: click the box's four "
-            "top-rim corners on the frame below."
-        )
-    elif method in AUTOMATIC_METHODS and (conf or 0.0) < LOW_CONFIDENCE:
-        banner = (
-            f"The automatic calibration has low confidence ({conf or 0.0:.2f}). Check the box "
-            "outline below; if it does not sit on the box's top rim, calibrate by hand by "
-            "clicking the rim's four corners."
-        )
-    corners = details.get("box_corners_px") or details.get("marker_corners_px") or []
-    points = (
-        " ".join(f"{float(x):.1f},{float(y):.1f}" for x, y in corners) if len(corners) == 4 else ""
-    )
-    hz = details.get("horizon_px") or []
-    horizon = (
-        (float(hz[0][0]), float(hz[0][1]), float(hz[1][0]), float(hz[1][1]))
-        if len(hz) == 2
-        else None
-    )
-    has_frame = frame_path(recording, settings) is not None or (
-        recording.artifact_dir is not None and _video(recording, settings) is not None
-    )  # an older recording's frame is extracted when first asked for
-    setup = recording.camera_setup
-    return CalibrationView(
-        method=method,
-        pitch_deg=pitch,
-        roll_deg=cal.roll_deg if cal else None,
-        confidence=conf,
-        needs_manual=banner is not None,
-        banner=banner,
-        has_frame=has_frame,
-        image_size=_size(details),
-        box_points=points,
-        horizon=horizon,
-        can_calibrate=has_frame and recording.status == Status.done.value,
-        setup_name=str(details.get("setup") or (setup.name if setup else "")) or None,
-    )
 
 
 NUMBER = re.compile(r"-?\d+(?:\.\d+)?")
@@ -204,6 +125,50 @@ def manual_calibration(
         return calibrate_frames([(index, _read_rgb(path))], "corners", corners=corners)
     except CalibrationError as exc:
         raise CalibrationFormError(exc.reason) from None
+
+
+def apply_setup_calibration(
+    session: Session, *, recording: Recording, setup_id: int, settings: Settings
+) -> RecordingCalibration:
+    """Apply a saved camera setup to an analysed recording (angles rewritten, no pose re-run),
+    like ``apply_manual_calibration``; not committed.
+
+    Raises:
+        CalibrationFormError: no such setup, it does not fit this recording's frame shape, or
+            it is not trusted; nothing was changed.
+    """
+    from worker.pipeline.calibration.setups import setup_to_calibration
+    from worker.pipeline.errors import CalibrationError
+
+    if recording.status != Status.done.value or recording.artifact_dir is None:
+        raise CalibrationFormError("Apply a camera setup once the recording has been analysed.")
+    row = session.get(CameraSetup, setup_id)
+    if row is None:
+        raise CalibrationFormError("That camera setup no longer exists.")
+    setup = analyses.saved_setup(row)
+    assert setup is not None
+    media = recording.media or {}
+    size = (int(media["width"]), int(media["height"])) if media.get("width") else None
+    try:
+        cal = setup_to_calibration(setup, size)
+    except CalibrationError as exc:
+        raise CalibrationFormError(exc.reason) from None
+    if not cal.trusted:
+        raise CalibrationFormError(str(cal.details.get("reason")))
+    folder = analysis_folder(recording, settings)
+    assert folder is not None
+    try:
+        _recalibrate_folder(folder, cal)
+    except (OSError, ValueError, KeyError) as exc:
+        log.warning("recording %s: setup recalibration failed (%s)", recording.id,
+                    type(exc).__name__)  # fmt: skip
+        raise CalibrationFormError(
+            "The stored analysis could not be recalibrated; retry the analysis."
+        ) from None
+    recording.camera_setup_id = row.id
+    analyses.store(session, recording=recording, folder=folder)
+    assert recording.calibration is not None
+    return recording.calibration
 
 
 def _recalibrate_folder(folder: Path, cal: PipelineCalibration) -> None:
@@ -282,11 +247,18 @@ def save_camera_setup(
     row = recording.calibration
     if row is None or row.pitch_deg is None:
         raise CalibrationFormError("An uncalibrated result cannot be saved as a camera setup.")
+    from app.services.calibration_view import trust_of
+
+    trusted, applied = trust_of(row)
+    if not (trusted and applied):
+        raise CalibrationFormError(
+            "This calibration is not trusted, so it cannot be saved as a camera setup."
+        )
     details = dict(row.details or {})
     if not details.get("image_size") and recording.media:
         details["image_size"] = [recording.media.get("width"), recording.media.get("height")]
     cal = PipelineCalibration(
-        row.pitch_deg, row.roll_deg or 0.0, row.method, row.confidence or 0.0, details
+        row.pitch_deg, row.roll_deg or 0.0, row.method, row.confidence or 0.0, details, True
     )
     try:
         setup = setup_from_calibration(name, cal, source=f"recording #{recording.id}")

@@ -35,10 +35,12 @@ def test_cli_auto_prints_json(scene_files, capsys) -> None:
     assert main(["calibrate", str(scene_files["png"])]) == 0
     out = json.loads(capsys.readouterr().out)
     scene = scene_files["scene"]
-    assert set(out) >= {"pitch_deg", "roll_deg", "confidence", "method", "best_frame"}
+    assert set(out) >= {"pitch_deg", "roll_deg", "confidence", "trusted", "method", "best_frame"}
     assert out["method"] == "auto" and out["best_frame"] == 0
     assert out["pitch_deg"] == pytest.approx(scene.camera.pitch_deg, abs=4.0)
     assert len(out["details"]["box_corners_px"]) == 4
+    # one photo cannot show the box consistently across frames: measured, never trusted
+    assert out["trusted"] is False and "1 of 1 frames" in out["reason"]
 
 
 def test_cli_corners(scene_files, capsys) -> None:

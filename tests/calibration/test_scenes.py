@@ -91,7 +91,7 @@ def test_box_cut_by_the_frame_lowers_confidence() -> None:
     cut_cal = calibrate_frames([(0, cut)])
     assert whole.details["box_cut_by_frame"] is False
     assert cut_cal.details["box_cut_by_frame"] is True
-    assert cut_cal.confidence <= 0.5 * whole.confidence + 1e-9
+    assert cut_cal.confidence <= 0.75 * whole.confidence + 1e-9
 
 
 def test_fit_ignores_pixels_of_zero_weight() -> None:

@@ -24,6 +24,7 @@ from app.services import analyses
 from tests.conftest import csrf
 from worker import jobs
 from worker.pipeline import analyze_file, artifacts
+from worker.pipeline.camera import Calibration
 
 from . import test_browser
 
@@ -64,7 +65,7 @@ def analysed(db: Any, factory: Any) -> Analysed:
     )
     with manifest.open(newline="") as fh:
         src = manifest.parent / next(csv.DictReader(fh))["folder"]
-    rec = factory("recording", side="MI", status="done", progress=1.0)
+    rec = factory("recording", side="MI", status="done", progress=1.0, synthetic=True)
     folder = get_settings().media_root / "analyses" / str(rec.id)
     shutil.copytree(src, folder)
     scene = render_scene(SCENE_SEED, SceneParams(occluders=False))
@@ -75,11 +76,21 @@ def analysed(db: Any, factory: Any) -> Analysed:
     db.commit()
     db.expire_all()
     rec = db.get(Recording, rec.id)
-    # pretend the automatic method was unsure, so the page asks for manual calibration
-    assert rec.calibration is not None
-    rec.calibration.method, rec.calibration.confidence = "auto", 0.2
+    # the automatic method was unsure: its estimate was withheld, as the job does
+    artifacts.recalibrate(folder, UNTRUSTED)
+    analyses.store(db, recording=rec, folder=folder)
     db.commit()
     return Analysed(rec, folder, scene)
+
+
+UNTRUSTED = Calibration(
+    31.0, 6.6, "auto", 0.2,
+    {"best_frame": 0, "box_corners_px": [[100, 200], [500, 200], [480, 120], [120, 120]],
+     "horizon_px": [[0.0, -40.0], [639.0, -35.0]], "image_size": [640, 360],
+     "reason": "Not applied: the estimate from the box is not trusted: the fitted box does not "
+               "match what was found well enough (confidence 0.20, 0.60 needed)."},
+    trusted=False,
+)  # fmt: skip
 
 
 def _post_corners(client: Any, rid: int, token: str, corners: Any) -> Any:
@@ -89,16 +100,74 @@ def _post_corners(client: Any, rid: int, token: str, corners: Any) -> Any:
     )
 
 
-def test_overlay_and_low_confidence_banner(auth: Any, client: Any, analysed: Analysed) -> None:
+def test_untrusted_estimate_draws_no_box_and_offers_three_fixes(
+    auth: Any, client: Any, analysed: Analysed
+) -> None:
     auth.login()
     html = client.get(f"/recordings/{analysed.rec.id}").text
-    assert 'id="calibration-banner"' in html and "low confidence (0.20)" in html
+    assert 'id="calibration-banner"' in html and "uncalibrated" in html
+    assert "confidence 0.20, 0.60 needed" in html  # why
+    assert 'id="calib-outline"' not in html and 'id="calib-horizon"' not in html
+    assert "box rim as estimated" not in html and "No box is drawn: there is no trusted" in html
+    assert 'id="calibration-fixes"' in html
+    for way in ("Printed marker", "Box corners", "Camera setup"):
+        assert way in html
+    assert "front-left, front-right, back-right, back-left" in html
+    assert "pitch 31.0°, roll 6.6° (not trusted, not applied)" in html
+    assert 'id="calibration-trusted">no; not applied' in html
+    assert 'id="setup-form"' not in html  # an untrusted estimate is not a setup to reuse
     assert f'src="/recordings/{analysed.rec.id}/calibration/frame.jpg"' in html
     assert 'id="calib-form"' in html and 'name="corners"' in html
     assert "/static/calibrate.js" in html
     r = client.get(f"/recordings/{analysed.rec.id}/calibration/frame.jpg")
     assert r.status_code == 200 and r.headers["content-type"] == "image/jpeg"
     assert r.content[:3] == b"\xff\xd8\xff"
+    summary = artifacts.read_summary(analysed.folder)["calibration"]
+    assert summary["trusted"] is False and summary["applied"] is False
+    assert summary["reason"].startswith("Not applied")
+
+
+def test_old_untrusted_but_applied_row_draws_no_box(
+    auth: Any, client: Any, db: Any, analysed: Analysed
+) -> None:
+    """A row from before trust existed: applied at confidence 0.22, no ``trusted`` key."""
+    cal = analysed.rec.calibration
+    assert cal is not None
+    cal.pitch_deg, cal.roll_deg, cal.confidence = -11.7, 0.0, 0.22
+    cal.details = {"box_corners_px": [[1, 2], [3, 4], [5, 6], [7, 8]], "image_size": [640, 360],
+                   "horizon_px": [[0.0, 50.0], [639.0, 60.0]]}  # fmt: skip
+    db.commit()
+    auth.login()
+    html = client.get(f"/recordings/{analysed.rec.id}").text
+    assert "not trusted (confidence 0.22) but was applied" in html
+    assert 'id="calib-outline"' not in html and 'id="calib-horizon"' not in html
+    assert 'id="calibration-fixes"' in html
+
+
+def test_saved_setup_applied_to_an_untrusted_recording(
+    auth: Any, client: Any, db: Any, analysed: Analysed, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from app.services import jobs as web_jobs
+
+    monkeypatch.setattr(web_jobs, "enqueue_scoring", lambda **k: None)
+    row = CameraSetup(name="Room 2", pitch_deg=20.0, roll_deg=1.0, method="corners",
+                      confidence=1.0, image_width=1920, image_height=1080)  # fmt: skip
+    db.add(row)
+    db.commit()
+    before = _angles(analysed.folder)["trunk_deg"]
+    token = auth.login()
+    html = client.get(f"/recordings/{analysed.rec.id}").text
+    assert 'id="apply-setup-form"' in html and "Room 2" in html
+    r = client.post(f"/recordings/{analysed.rec.id}/calibration/setup",
+                    data={"csrf_token": token, "setup_id": str(row.id)})  # fmt: skip
+    assert r.status_code == 303
+    db.expire_all()
+    cal = db.get(Recording, analysed.rec.id).calibration
+    assert cal.method == "setup" and cal.pitch_deg == 20.0 and cal.details["trusted"] is True
+    assert cal.details["applied"] is True and "Room 2" in cal.details["reason"]
+    assert not np.allclose(_angles(analysed.folder)["trunk_deg"], before, equal_nan=True)
+    html = client.get(f"/recordings/{analysed.rec.id}").text
+    assert 'id="calibration-banner"' not in html and 'id="calibration-fixes"' not in html
 
 
 def test_uncalibrated_recording_asks_for_manual(
@@ -187,8 +256,10 @@ def test_manual_corners_recalibrate_and_rescore(
         ([[10, 10], [200, 12], [190, 150]], "four top-rim corners of the box (3 points"),
         ([[100, 100]] * 4, "do not outline the box"),
         ([[10, 10], [100, 10], [200, 10], [300, 10]], "do not outline the box"),
+        ([[230, 145], [409, 145], [411, 72], [228, 72]], "upright surface"),  # on the wall
+        ([[100, 300], [500, 300], [300, 200], [300, 250]], "inside the other three"),
     ],
-    ids=["three-points", "same-point", "collinear"],
+    ids=["three-points", "same-point", "collinear", "wall", "concave"],
 )
 def test_bad_corners_change_nothing(
     auth: Any,
@@ -346,7 +417,7 @@ def test_setup_from_another_frame_shape_falls_back_to_auto(
     monkeypatch.setattr(pipeline_calibration, "calibrate_video", spy)
     info = video.probe(blank_clip, video.VideoParams())
     cal = analyze_file.calibrate(blank_clip, info, analyses.saved_setup(row))
-    assert methods == ["setup", "auto"] and cal.method != "setup"
+    assert methods[:2] == ["setup", "auto"] and cal.method != "setup"
 
 
 def test_setup_needs_a_name_and_a_calibration(
@@ -423,6 +494,8 @@ def test_browser_click_four_corners(
     page.wait_for_url("**/patients")
     page.goto(f"{live_server}/recordings/{rid}")
     assert page.is_visible("#calibration-banner")
+    assert page.locator("#calib-outline").count() == 0  # an untrusted estimate: no box drawn
+    assert page.inner_text("#calib-next") == "front-left"
     page.wait_for_function("document.getElementById('calib-img').complete")
     box = page.locator("#calib-svg").bounding_box()
     scale = box["width"] / 640.0

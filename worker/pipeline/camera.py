@@ -18,8 +18,13 @@ from typing import Any
 
 import numpy as np
 
-# Below this confidence an automatic calibration is flagged for the therapist to check.
+# Old summaries have no ``trusted``: readers treat them as trusted when calibrated at or above
+# this confidence (the rule before trust existed).
 LOW_CONFIDENCE = 0.5
+
+# A person's own statement of the camera (typed, clicked, a saved setup) is trusted once its
+# method accepted it; the methods refuse implausible input rather than return it untrusted.
+HUMAN_METHODS = frozenset({"given", "corners", "setup"})
 
 
 @dataclass(frozen=True)
@@ -30,6 +35,11 @@ class Calibration:
         pitch_deg: optical axis below horizontal; roll_deg: about the optical axis.
         method: "given", "uncalibrated", or a calibration method name.
         confidence: in [0, 1]; 0 when uncalibrated.
+        details: JSON-serialisable evidence; ``details["reason"]`` says in plain words why the
+            result is (not) trusted.
+        trusted: whether the evidence says the estimate is right; only a trusted estimate is
+            applied (``applies``). Left None, it is decided by the method: a person's statement
+            (``HUMAN_METHODS``) with a pitch is trusted, anything else is not.
     """
 
     pitch_deg: float | None
@@ -37,6 +47,37 @@ class Calibration:
     method: str = "uncalibrated"
     confidence: float = 0.0
     details: dict[str, Any] = field(default_factory=dict)
+    trusted: bool | None = None
+
+    def __post_init__(self) -> None:
+        if self.trusted is None:
+            human = self.pitch_deg is not None and self.method in HUMAN_METHODS
+            object.__setattr__(self, "trusted", human)
+
+
+def applies(cal: Calibration) -> bool:
+    """Whether ``cal`` is applied to the angles: it has a pitch and is trusted."""
+    return cal.pitch_deg is not None and bool(cal.trusted)
+
+
+def withheld(cal: Calibration) -> Calibration:
+    """The uncalibrated stand-in for an estimate that is not applied.
+
+    The estimate (pitch, roll and its overlay: the box outline and horizon it implies) moves
+    into ``details["estimate"]``, so that nothing downstream can mistake it for the camera's
+    orientation and the recording page draws nothing as "the box"; method, confidence and the
+    reason stay for the page to explain.
+    """
+    if cal.pitch_deg is None and not cal.trusted:
+        return cal
+    overlay = ("box_corners_px", "horizon_px", "marker_corners_px")
+    details = {k: v for k, v in cal.details.items() if k not in overlay}
+    details["estimate"] = {
+        "pitch_deg": None if cal.pitch_deg is None else round(float(cal.pitch_deg), 3),
+        "roll_deg": round(float(cal.roll_deg), 3),
+        **{k: cal.details[k] for k in overlay if k in cal.details},
+    }
+    return Calibration(None, 0.0, cal.method, cal.confidence, details, trusted=False)
 
 
 DEFAULT_HFOV_DEG = 65.0  # a phone's main camera, when nothing better is known

@@ -17,14 +17,17 @@ The paper's algorithm, one module per step (the ``auto`` method):
 3. ``normals``: the pitch is 90° − the median of θ = atan2(n_z, −n_y) over the front face.
 
 The other methods: ``marker`` (a printed ArUco marker), ``corners`` (four clicked top-rim
-corners), ``setup`` (a saved camera setup, ``setups``). ``methods`` holds the name -> method
-registry and the entry points; ``automatic`` the policy for recordings nobody calibrated by hand
-(which methods, the confidence rules, ``camera.LOW_CONFIDENCE``). ``scenes`` renders synthetic
-scenes with a known answer for tests and benches.
+corners, refused unless they form a plausible rim), ``setup`` (a saved camera setup,
+``setups``) and ``device`` (the phone's gravity recorded by the capture page, ``device``).
+``methods`` holds the name -> method registry and the entry points; ``automatic`` the policy for
+recordings nobody calibrated by hand (which methods, and when a result is ``trusted``).
+``scenes`` (with ``scene_extras``) renders synthetic scenes with a known answer for tests and
+benches.
 
-Every result is a ``camera.Calibration`` whose ``details`` (JSON-serialisable) carry the best
-frame, the box outline and the horizon line in image pixels (``overlay``), for the overlay on
-the recording page.
+Every result is a ``camera.Calibration`` with ``trusted`` (only a trusted one is applied to the
+angles: ``camera.applies`` / ``camera.withheld``) and ``details`` (JSON-serialisable) carrying a
+plain-language ``reason``, the best frame, the box outline and the horizon line in image pixels
+(``overlay``), for the overlay on the recording page.
 """
 
 from importlib import import_module

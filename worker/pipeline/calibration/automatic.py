@@ -1,9 +1,19 @@
-"""The automatic calibration policy: what runs when nobody chose a method, and how far to trust it.
+"""The automatic calibration policy: what runs when nobody chose a method, and when to trust it.
 
-A recording nobody calibrated by hand gets the box method (``auto``) and, when no box is found,
-the printed marker (``marker``): ``AUTOMATIC_METHODS``, in that order. Every method scores its
-result in [0, 1] with the rules below; a result under ``camera.LOW_CONFIDENCE`` is kept but
-flagged (``analysis.calibration_warning``) so that the therapist checks it or clicks the corners.
+A recording nobody calibrated by hand gets the phone's gravity when it was recorded on the
+capture page (``device``), else the box method (``auto``), else the printed marker (``marker``):
+``AUTOMATIC_METHODS``, in that order; the first *trusted* result wins. Every method scores its
+result in [0, 1] and says whether it is ``trusted``:
+
+- box: confidence >= ``AUTO_TRUST_CONFIDENCE`` (chosen by measurement on rendered scenes of
+  known pitch, ``bench/bench_calibration_trust.py``: trusted results have a 95th-percentile
+  pitch error <= 3°), the box kept in at least ``MIN_KEPT_FRAMES`` frames and half of those
+  sampled (consistent across frames), and a plausible camera (``plausible``);
+- marker: found in at least ``MIN_KEPT_FRAMES`` frames and half of those searched, its per-frame
+  pitch steady (spread <= ``MARKER_MAX_SPREAD_DEG``), an unambiguous pose, and a plausible camera.
+
+An untrusted estimate is never applied (``camera.withheld``): the recording is analysed in the
+camera frame and the page asks for the marker, the corners or a camera setup.
 """
 
 from __future__ import annotations
@@ -20,13 +30,108 @@ if TYPE_CHECKING:
     from worker.pipeline.calibration.methods import CalibrationParams
     from worker.pipeline.video import MediaInfo
 
-AUTOMATIC_METHODS = ("auto", "marker")  # the box first; a printed marker if the box is not found
+# The box first; a printed marker if the box is not found. ``device`` (the phone's gravity)
+# runs before both when the recording carries gravity samples (``analyze_file.calibrate``).
+AUTOMATIC_METHODS = ("auto", "marker")
+
+# Chosen on the tuning scenes (seeds 0-79 of ``scenes.WIDE``; held-out seeds 100000+ untouched):
+# 0.3 is the lowest confidence whose trusted results have a 95th-percentile |pitch error| <= 3°
+# there; one step (0.1) of margin for a sample of 16 trusted scenes.
+AUTO_TRUST_CONFIDENCE = 0.4
+TOLERANCE_FULL_DEG = 2.0
+TOLERANCE_ZERO_DEG = 6.0
+CUT_FACTOR = 0.75
+MIN_KEPT_FRAMES = 3
+MIN_KEPT_FRAC = 0.5
+MARKER_MAX_SPREAD_DEG = 3.0
+MARKER_MAX_AMBIGUITY = 0.85
+
+# The range a BBT camera uses: level to steeply down, nearly level side to side. A few degrees
+# of slack keep an accurate estimate at the edge of the range from being refused.
+PLAUSIBLE_PITCH_DEG = (-2.0, 62.0)
+PLAUSIBLE_ROLL_DEG = 10.5
+
+FIXES = (
+    "lay the printed marker flat on the table, click the box's four top-rim corners on the "
+    "frame, or use a saved camera setup"
+)
+
+
+def plausible(pitch_deg: float, roll_deg: float) -> list[str]:
+    """Why a camera pitch/roll (degrees) is not one a BBT recording uses; [] when plausible."""
+    problems = []
+    lo, hi = PLAUSIBLE_PITCH_DEG
+    if not lo <= pitch_deg <= hi:
+        problems.append(f"a pitch of {pitch_deg:.0f}° is outside the 0–60° down a BBT camera uses")
+    if abs(roll_deg) > PLAUSIBLE_ROLL_DEG:
+        problems.append(f"a roll of {roll_deg:.0f}° is far from level (within ±10° expected)")
+    return problems
+
+
+def verdict(method: str, problems: list[str], confidence: float) -> str:
+    """The plain-language ``reason`` of a trusted (no problems) or untrusted estimate."""
+    what = {"auto": "the box", "marker": "the printed marker", "device": "the phone's gravity"}
+    source = what.get(method, method)
+    if not problems:
+        return f"Applied: measured from {source} (confidence {confidence:.2f})."
+    return f"Not applied: the estimate from {source} is not trusted: " + "; ".join(problems) + "."
+
+
+def box_trust(
+    confidence: float, kept: int, sampled: int, pitch_deg: float, roll_deg: float
+) -> list[str]:
+    """Why a box estimate is not trusted; [] when it is.
+
+    Args:
+        confidence: ``box_confidence``, [0, 1].
+        kept: frames whose box mask passed the paper's filter; sampled: frames looked at.
+        pitch_deg, roll_deg: the estimate, degrees.
+    """
+    problems = []
+    if kept < MIN_KEPT_FRAMES or kept < MIN_KEPT_FRAC * sampled:
+        problems.append(f"the box was seen consistently in only {kept} of {sampled} frames")
+    if confidence < AUTO_TRUST_CONFIDENCE:
+        problems.append(
+            f"the fitted box does not match what was found well enough (confidence "
+            f"{confidence:.2f}, {AUTO_TRUST_CONFIDENCE:.2f} needed)"
+        )
+    return problems + plausible(pitch_deg, roll_deg)
+
+
+def marker_trust(
+    found: int, searched: int, spread_deg: float, ambiguity: float, pitch_deg: float,
+    roll_deg: float,
+) -> list[str]:  # fmt: skip
+    """Why a marker estimate is not trusted; [] when it is.
+
+    Args:
+        found: frames the marker was found in; searched: frames looked at.
+        spread_deg: spread (max − min) of the per-frame pitch, degrees.
+        ambiguity: best / second-best PnP error (near 1 = two poses fit equally).
+        pitch_deg, roll_deg: the estimate, degrees.
+    """
+    problems = []
+    if found < MIN_KEPT_FRAMES or found < MIN_KEPT_FRAC * searched:
+        problems.append(f"a marker was found in only {found} of {searched} frames")
+    if spread_deg > MARKER_MAX_SPREAD_DEG:
+        problems.append(f"its pose changed by {spread_deg:.0f}° between frames")
+    if ambiguity > MARKER_MAX_AMBIGUITY:
+        problems.append("it is too small or too flat in the image for one clear pose")
+    return problems + plausible(pitch_deg, roll_deg)
 
 
 def box_confidence(
-    fit_confidence: float, kept_frac: float, cut_by_frame: bool, area_frac: float
+    fit_confidence: float,
+    kept_frac: float,
+    cut_by_frame: bool,
+    area_frac: float,
+    pitch_tolerance_deg: float = TOLERANCE_FULL_DEG,
 ) -> float:
     """Confidence of the box method.
+
+    Measured on rendered scenes (``bench/bench_calibration_trust.py``): a good silhouette fit
+    alone does not mean a right pitch (steep cameras fit many pitches equally well); the pitch
+    profile's tolerance does separate them, so it weighs most.
 
     Args:
         fit_confidence: the point-map source's own confidence, [0, 1].
@@ -34,13 +139,17 @@ def box_confidence(
             30 % the box was seen consistently too rarely to be sure of it.
         cut_by_frame: the voted box mask touches the image border.
         area_frac: fraction of the image the voted box mask covers, [0, 1].
+        pitch_tolerance_deg: the fit's pitch tolerance (``boxfit.BoxFit``): full confidence at
+            ``TOLERANCE_FULL_DEG`` or less, none at ``TOLERANCE_ZERO_DEG`` or more.
 
     Returns:
         Confidence in [0, 1].
     """
     confidence = float(fit_confidence * min(1.0, kept_frac / 0.3))
+    span = TOLERANCE_ZERO_DEG - TOLERANCE_FULL_DEG
+    confidence *= float(np.clip((TOLERANCE_ZERO_DEG - pitch_tolerance_deg) / span, 0.0, 1.0))
     if cut_by_frame:
-        confidence *= 0.5  # the box runs out of the frame: fewer edges constrain the fit
+        confidence *= CUT_FACTOR  # the box runs out of the frame: fewer edges constrain the fit
     if area_frac > 0.6:
         confidence = 0.0  # "box" fills the frame: the table or the wall was taken for it
     return confidence
@@ -74,7 +183,8 @@ def calibrate_automatically(
     path: str | Path, info: MediaInfo | None = None, params: CalibrationParams | None = None
 ) -> Calibration:
     """The calibration a recording gets when nobody chose one: each of AUTOMATIC_METHODS in
-    turn, the first that succeeds (a low-confidence result is returned, and flagged later).
+    turn; the first trusted result, else the most confident untrusted one (for the page to
+    show; it is not applied).
 
     Args:
         path: a recording or a still image.
@@ -89,9 +199,16 @@ def calibrate_automatically(
     from worker.pipeline import calibration
 
     reasons: dict[str, str] = {}
+    untrusted: list[Calibration] = []
     for method in AUTOMATIC_METHODS:
         try:
-            return calibration.calibrate_video(path, info, method, params)
+            cal = calibration.calibrate_video(path, info, method, params)
         except CalibrationError as exc:
             reasons[method] = exc.reason
+            continue
+        if cal.trusted:
+            return cal
+        untrusted.append(cal)
+    if untrusted:
+        return max(untrusted, key=lambda c: c.confidence)
     raise CalibrationError(reasons[AUTOMATIC_METHODS[0]])

@@ -42,6 +42,9 @@ class BoxFitParams:
         max_iter: Nelder-Mead iterations per start.
         restarts: at most this many restarts of the search from its best point.
         supersample: silhouette anti-aliasing factor.
+        profile_step_deg, profile_iter: the pitch profile (``BoxFit.pitch_tolerance_deg``):
+            the fit is redone with the pitch held this far either side of the best one, the
+            other unknowns free for this many Nelder-Mead iterations.
     """
 
     work_px: int = 200
@@ -51,18 +54,30 @@ class BoxFitParams:
     start_pitches_deg: tuple[float, ...] = (10.0, 32.0)
     start_yaws_deg: tuple[float, ...] = (-10.0, 0.0, 10.0)
     scout_iter: int = 150
+    profile_step_deg: float = 3.0
+    profile_iter: int = 120
     refine_best: int = 1
     max_iter: int = 700
     restarts: int = 4
     supersample: int = 3
 
 
+# The pitch profile's yardstick: the pitch change that costs this much soft IoU (once the
+# other unknowns have made up for it) is the pitch's tolerance. One IoU point is about what a
+# mask's own noise moves the fit by.
+PROFILE_IOU_LOSS = 0.01
+
+
 @dataclass(frozen=True)
 class BoxFit:
-    """A fitted box: the pose and how well its silhouette matches the mask (soft IoU)."""
+    """A fitted box: the pose, how well its silhouette matches the mask (soft IoU), and how
+    sharply the mask pins the pitch down (``pitch_tolerance_deg``: the pitch change that loses
+    ``PROFILE_IOU_LOSS`` of IoU when the other unknowns adapt; large = the mask fits many
+    pitches, e.g. a steep camera that trades pitch for focal length)."""
 
     pose: BoxPose
     iou: float
+    pitch_tolerance_deg: float = float("nan")
 
 
 def render_silhouette(pose: BoxPose, supersample: int = 4, roi: Roi | None = None) -> np.ndarray:
@@ -84,7 +99,12 @@ def render_silhouette(pose: BoxPose, supersample: int = 4, roi: Roi | None = Non
     w, h = x1 - x0, y1 - y0
     ss = supersample
     fine = np.zeros((h * ss, w * ss), np.uint8)
-    quads = np.round(((pose.face_polygons() - [x0, y0] + 0.5) * ss - 0.5) * 16).astype(np.int32)
+    polys = pose.face_polygons() - [x0, y0]
+    # A pose that puts the box behind or beside the camera projects to huge or NaN vertices;
+    # filling those takes minutes (and covers nothing real): render it empty.
+    if not np.isfinite(polys).all() or np.abs(polys).max() > 8 * max(w, h, 1):
+        return np.zeros((h, w), np.float32)
+    quads = np.round(((polys + 0.5) * ss - 0.5) * 16).astype(np.int32)
     for pts in quads:
         cv2.fillPoly(fine, [pts], (255,), lineType=cv2.LINE_8, shift=4)
     out = cv2.resize(fine, (w, h), interpolation=cv2.INTER_AREA) if ss > 1 else fine
@@ -203,9 +223,35 @@ def fit_box(
     assert best is not None  # refine_best >= 1 and there is at least one start
     pose = pose_of(best.x)
     fit_iou = 1.0 - float(best.fun) + params.focal_prior_weight * float(best.x[6]) ** 2
-    log.debug("box fit: pitch %.2f roll %.2f yaw %.2f f %.0f iou %.3f", pose.pitch_deg,
-              pose.roll_deg, pose.yaw_deg, pose.focal_px, fit_iou)  # fmt: skip
-    return BoxFit(pose, fit_iou)
+    tolerance = _pitch_tolerance(cost, best.x, float(best.fun), params)
+    log.debug("box fit: pitch %.2f roll %.2f yaw %.2f f %.0f iou %.3f tol %.2f", pose.pitch_deg,
+              pose.roll_deg, pose.yaw_deg, pose.focal_px, fit_iou, tolerance)  # fmt: skip
+    return BoxFit(pose, fit_iou, tolerance)
+
+
+def _pitch_tolerance(
+    cost: Callable[[np.ndarray], float], x: np.ndarray, best: float, params: BoxFitParams
+) -> float:
+    """The pitch change (degrees) that loses ``PROFILE_IOU_LOSS`` once the rest re-fits.
+
+    The profile cost is taken at ± ``profile_step_deg`` and read as a parabola; a profile that
+    finds a better fit than the optimum (several minima) gives infinity.
+    """
+    d = params.profile_step_deg
+    rises = []
+    for sign in (1.0, -1.0):
+        pitch = float(x[0]) + sign * d
+
+        def fixed(y: np.ndarray, pitch: float = pitch) -> float:
+            return cost(np.concatenate([[pitch], y]))
+
+        step = np.array([1.5, 3.0, 0.05, 0.01, 0.01, 0.08])
+        res = _nelder_mead(fixed, x[1:].copy(), step, params.profile_iter, 1e-3, 1e-6)
+        rises.append(float(res.fun) - best)
+    rise = float(np.mean(rises))
+    if min(rises) < -1e-4 or rise <= 1e-9:
+        return float("inf")
+    return d * math.sqrt(PROFILE_IOU_LOSS / rise)
 
 
 def fit_confidence(fit_iou: float) -> float:

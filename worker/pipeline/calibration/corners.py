@@ -1,10 +1,15 @@
 """Manual calibration: the four top-rim corners of the box clicked on one frame -> pitch, roll.
 
-The rim is a horizontal 53.7 × 25.4 cm rectangle. Its image gives the rim plane's homography;
-with the principal point at the image centre the focal length follows from the two orthogonality
-constraints of a rectangle (Zhang 2000) when it is not given, and a planar PnP (IPPE) gives the
-plane's normal, i.e. world "up", in camera axes (OpenCV: x right, y down, z forward). Pitch and
-roll are then read off in the ``camera.camera_to_world`` convention.
+The rim is a horizontal 53.7 × 25.4 cm rectangle. Clicks are refused, with what is wrong and
+the order to click in (``CLICK_ORDER``), unless they form a plausible rim: convex, near the
+box's aspect once the perspective is undone, a small residual after the fit, and a camera pose
+a BBT recording uses (the rim lying flat below the camera, nearly level).
+
+Its image gives the rim plane's homography; with the principal point at the image centre the
+focal length follows from the two orthogonality constraints of a rectangle (Zhang 2000) when it
+is not given, and a planar PnP (IPPE) gives the plane's normal, i.e. world "up", in camera axes
+(OpenCV: x right, y down, z forward). Pitch and roll are then read off in the
+``camera.camera_to_world`` convention.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from worker.pipeline.calibration.automatic import plausible
 from worker.pipeline.calibration.box import BOX_LENGTH_M, BOX_WIDTH_M
 from worker.pipeline.calibration.normals import pitch_roll_from_up
 from worker.pipeline.camera import DEFAULT_HFOV_DEG, focal_from_hfov, intrinsics
@@ -30,6 +36,12 @@ RIM_OBJECT = np.array(
 )  # fmt: skip
 
 
+CLICK_ORDER = (
+    "front-left, front-right, back-right, back-left (the front is the long edge nearest the camera)"
+)
+RIM_ASPECT = BOX_LENGTH_M / BOX_WIDTH_M
+
+
 @dataclass(frozen=True)
 class CornersParams:
     """Manual-corner calibration settings.
@@ -37,10 +49,16 @@ class CornersParams:
     Attributes:
         hfov_prior_deg: field of view used when the focal length can't be recovered.
         hfov_range_deg: a recovered focal outside this field-of-view range is not trusted.
+        aspect_range: the rim's length / depth once the perspective is undone must fall here
+            (the box: 2.11; clicks are a few pixels off and the focal may be a guess).
+        max_residual_frac: the fitted rim's mean reprojection error, as a fraction of the
+            clicked outline's size, above which the clicks are not one rectangle.
     """
 
     hfov_prior_deg: float = DEFAULT_HFOV_DEG
     hfov_range_deg: tuple[float, float] = (35.0, 100.0)
+    aspect_range: tuple[float, float] = (1.5, 3.0)
+    max_residual_frac: float = 0.03
 
 
 @dataclass(frozen=True)
@@ -53,6 +71,30 @@ class CornersResult:
     focal_source: str  # "given", "rectangle" or "prior"
     corners_px: np.ndarray  # (4, 2) in front-left, front-right, back-right, back-left order
     reprojection_px: float
+    aspect: float  # length / depth of the clicked rim once the perspective is undone
+
+
+def is_convex(quad: np.ndarray) -> bool:
+    """Whether an ordered quadrilateral (4, 2) is convex (every turn the same way)."""
+    q = np.asarray(quad, float)
+    edges = np.roll(q, -1, axis=0) - q
+    turns = np.cross(edges, np.roll(edges, -1, axis=0))
+    return bool((turns > 0).all() or (turns < 0).all())
+
+
+def rectified_aspect(quad: np.ndarray, K: np.ndarray) -> float:
+    """Length / depth of the rectangle whose image is ``quad`` (4, 2 ordered FL, FR, BR, BL).
+
+    With H mapping the unit square to the image, H = K [a r1, b r2, t] for a rectangle of sides
+    a × b, so a / b = ‖K⁻¹ h1‖ / ‖K⁻¹ h2‖.
+    """
+    square = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    H, _ = cv2.findHomography(square, np.asarray(quad, float))
+    if H is None:
+        return float("nan")
+    m = np.linalg.solve(K, H)
+    depth = max(float(np.linalg.norm(m[:, 1])), 1e-12)
+    return float(np.linalg.norm(m[:, 0])) / depth
 
 
 def order_corners(corners_px: np.ndarray) -> np.ndarray:
@@ -129,6 +171,12 @@ def calibrate_corners(
     """
     params = params or CornersParams()
     quad = order_corners(corners_px)
+    if not is_convex(quad):  # no pose to speak of: say so before fitting one
+        raise CalibrationError(
+            "These clicks do not outline the box's top rim: one click lies inside the other "
+            f"three, so they do not make a rectangle. Click the rim's four corners in this "
+            f"order: {CLICK_ORDER}."
+        )
     w, _ = size
     lo, hi = (focal_from_hfov(w, a) for a in params.hfov_range_deg[::-1])
     source = "given"
@@ -148,8 +196,45 @@ def calibrate_corners(
     err = float(np.linalg.norm(proj.reshape(-1, 2) - quad, axis=1).mean())
     up_cam = rot[:, 2]
     if float(tvec.ravel()[2]) <= 0:
-        raise CalibrationError("The box corners put the box behind the camera; click again.")
+        raise CalibrationError(
+            f"The box corners put the box behind the camera; click them in this order: "
+            f"{CLICK_ORDER}."
+        )
     pitch, roll = pitch_roll_from_up(up_cam)
-    log.debug("corners: pitch %.2f roll %.2f f %.0f (%s) err %.2f px", pitch, roll, focal_px,
-              source, err)  # fmt: skip
-    return CornersResult(pitch, roll, float(focal_px), source, quad, err)
+    aspect = rectified_aspect(quad, K)
+    log.debug("corners: pitch %.2f roll %.2f f %.0f (%s) err %.2f px aspect %.2f", pitch, roll,
+              focal_px, source, err, aspect)  # fmt: skip
+    problems = rim_problems(quad, err, aspect, pitch, roll, params)
+    if problems:
+        raise CalibrationError(
+            "These clicks do not outline the box's top rim: " + "; ".join(problems)
+            + f". Click the rim's four corners in this order: {CLICK_ORDER}."
+        )  # fmt: skip
+    return CornersResult(pitch, roll, float(focal_px), source, quad, err, aspect)
+
+
+def rim_problems(
+    quad: np.ndarray, residual_px: float, aspect: float, pitch_deg: float, roll_deg: float,
+    params: CornersParams,
+) -> list[str]:  # fmt: skip
+    """What is wrong with four ordered clicks (4, 2) as the box's top rim; [] when plausible."""
+    problems = []
+    size = float(np.sqrt(abs(0.5 * np.cross(quad[2] - quad[0], quad[3] - quad[1]))))
+    if residual_px > params.max_residual_frac * max(size, 1.0):
+        problems.append(
+            f"no rectangle of the box's shape fits them (off by {residual_px:.0f} px on average)"
+        )
+    lo, hi = params.aspect_range
+    if not lo <= aspect <= hi:
+        problems.append(
+            f"seen from above they outline a shape {aspect:.1f} times as long as deep, "
+            f"the box's rim is {RIM_ASPECT:.1f}"
+        )
+    if pitch_deg > 70.0 or abs(roll_deg) > 60.0:  # the "rim" would face the camera or hang
+        problems.append(
+            "they look like an upright surface facing the camera (a wall?), not the rim lying "
+            "flat on the table"
+        )
+    else:
+        problems += plausible(pitch_deg, roll_deg)
+    return problems

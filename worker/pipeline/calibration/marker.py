@@ -69,6 +69,7 @@ class MarkerResult:
     focal_px: float
     reprojection_px: float
     ambiguity: float  # best / second-best PnP reprojection error ratio (near 1 = ambiguous)
+    frame_pitches_deg: list[float]  # the pitch from each frame alone (a real marker: steady)
 
 
 def _detector(params: MarkerParams) -> cv2.aruco.ArucoDetector:
@@ -167,14 +168,43 @@ def marker_calibration(
     ids = [i for _, i, _ in found]
     marker_id = max(set(ids), key=ids.count)
     ref = next(c for _, i, c in found if i == marker_id)
-    pooled = np.median(np.stack([_align(ref, c) for _, _, c in found]), axis=0)
+    same = [(k, _align(ref, c)) for k, i, c in found if i == marker_id]
+    pooled = np.median(np.stack([c for _, c in same]), axis=0)
     w, _ = size
     focal = params.focal_px or focal_from_hfov(w, params.hfov_prior_deg)
     K = intrinsics(focal, size)
+    pitch, roll, best_err, ambiguity = _marker_pose(pooled, K, params)
+    # The camera is static: a real marker gives the same pose in every frame, a pattern that
+    # only looks like one (a sleeve, a keyboard) does not.
+    per_frame = [_marker_pose(c, K, params)[0] for _, c in same]
+    log.debug("marker %d in %d/%d frames: pitch %.2f roll %.2f (ambiguity %.2f)", marker_id,
+              len(found), len(frames), pitch, roll, ambiguity)  # fmt: skip
+    return MarkerResult(
+        pitch_deg=pitch,
+        roll_deg=roll,
+        frames_found=[k for k, _ in same],
+        frames_searched=len(frames),
+        corners_px=pooled,
+        marker_id=marker_id,
+        focal_px=float(focal),
+        reprojection_px=best_err,
+        ambiguity=ambiguity,
+        frame_pitches_deg=per_frame,
+    )
+
+
+def _marker_pose(
+    corners: np.ndarray, K: np.ndarray, params: MarkerParams
+) -> tuple[float, float, float, float]:
+    """(pitch, roll, reprojection error px, ambiguity) of one marker outline (4, 2) pixels.
+
+    Raises:
+        CalibrationError: no pose.
+    """
     half = 0.5
     obj = np.array([[-half, half, 0], [half, half, 0], [half, -half, 0], [-half, -half, 0]], float)
     n, rvecs, _, errs = cv2.solvePnPGeneric(
-        obj, pooled.astype(np.float64), K, np.zeros(4), flags=cv2.SOLVEPNP_IPPE_SQUARE
+        obj, np.asarray(corners, np.float64), K, np.zeros(4), flags=cv2.SOLVEPNP_IPPE_SQUARE
     )
     if n == 0:
         raise CalibrationError("The marker's pose could not be computed.")
@@ -195,16 +225,4 @@ def marker_calibration(
     _, best_err, pitch, roll = plausible[0]
     others = [p[1] for p in poses if p[1] != best_err]
     ambiguity = best_err / others[0] if others and others[0] > 0 else 0.0
-    log.debug("marker %d in %d/%d frames: pitch %.2f roll %.2f (ambiguity %.2f)", marker_id,
-              len(found), len(frames), pitch, roll, ambiguity)  # fmt: skip
-    return MarkerResult(
-        pitch_deg=pitch,
-        roll_deg=roll,
-        frames_found=[i for i, _, _ in found],
-        frames_searched=len(frames),
-        corners_px=pooled,
-        marker_id=marker_id,
-        focal_px=float(focal),
-        reprojection_px=best_err,
-        ambiguity=ambiguity,
-    )
+    return pitch, roll, best_err, ambiguity

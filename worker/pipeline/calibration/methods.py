@@ -24,9 +24,13 @@ import numpy as np
 
 from worker.pipeline import video
 from worker.pipeline.calibration.automatic import (
+    TOLERANCE_FULL_DEG,
     box_confidence,
+    box_trust,
     corners_confidence,
     marker_confidence,
+    marker_trust,
+    verdict,
 )
 from worker.pipeline.calibration.corners import calibrate_corners
 from worker.pipeline.calibration.frames import (
@@ -128,7 +132,11 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
     box = con.box
     area_frac = float(box.mean())
     cut = bool(box[0].any() or box[-1].any() or box[:, 0].any() or box[:, -1].any())
-    confidence = box_confidence(pm.confidence, float(con.kept.mean()), cut, area_frac)
+    tolerance = float(pm.details.get("pitch_tolerance_deg", TOLERANCE_FULL_DEG))
+    confidence = round(
+        box_confidence(pm.confidence, float(con.kept.mean()), cut, area_frac, tolerance), 3
+    )
+    problems = box_trust(confidence, int(con.kept.sum()), len(frames), pitch, roll)
     focal = float(pm.details.get("focal_px", focal_from_hfov(w)))
     outline = pm.details.get("box_corners_px")
     details = {
@@ -146,8 +154,9 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
         **overlay_details(
             pitch, roll, focal, (w, h), None if outline is None else np.asarray(outline)
         ),
+        "reason": verdict("auto", problems, confidence),
     }
-    return Calibration(pitch, roll, "auto", round(confidence, 3), details)
+    return Calibration(pitch, roll, "auto", confidence, details, trusted=not problems)
 
 
 def marker_method(frames: Frames, params: CalibrationParams, **options: Any) -> Calibration:
@@ -160,7 +169,10 @@ def marker_method(frames: Frames, params: CalibrationParams, **options: Any) -> 
     side = float(
         np.linalg.norm(np.roll(res.corners_px, -1, axis=0) - res.corners_px, axis=1).mean()
     )
-    confidence = marker_confidence(found, res.ambiguity, side)
+    confidence = round(marker_confidence(found, res.ambiguity, side), 3)
+    spread = float(np.ptp(res.frame_pitches_deg)) if res.frame_pitches_deg else 0.0
+    problems = marker_trust(len(res.frames_found), res.frames_searched, spread, res.ambiguity,
+                            res.pitch_deg, res.roll_deg)  # fmt: skip
     details = {
         "best_frame": int(res.frames_found[0]),
         "frames_used": res.frames_searched,
@@ -170,9 +182,13 @@ def marker_method(frames: Frames, params: CalibrationParams, **options: Any) -> 
         "marker_side_px": round(side, 1),
         "reprojection_px": round(res.reprojection_px, 3),
         "pose_ambiguity": round(res.ambiguity, 3),
+        "frame_pitch_spread_deg": round(spread, 2),
         **overlay_details(res.pitch_deg, res.roll_deg, res.focal_px, (w, h)),
+        "reason": verdict("marker", problems, confidence),
     }
-    return Calibration(res.pitch_deg, res.roll_deg, "marker", round(confidence, 3), details)
+    return Calibration(
+        res.pitch_deg, res.roll_deg, "marker", confidence, details, trusted=not problems
+    )
 
 
 def corners_method(
@@ -193,7 +209,9 @@ def corners_method(
         "best_frame": int(index),
         "focal_source": res.focal_source,
         "reprojection_px": round(res.reprojection_px, 3),
+        "rim_aspect": round(res.aspect, 3),
         **overlay_details(res.pitch_deg, res.roll_deg, res.focal_px, (w, h), res.corners_px),
+        "reason": "Applied: from the box's four top-rim corners clicked on the frame.",
     }
     return Calibration(
         res.pitch_deg, res.roll_deg, "corners", corners_confidence(res.focal_source), details

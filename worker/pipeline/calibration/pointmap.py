@@ -41,6 +41,12 @@ class PointMap:
     model_mask: np.ndarray | None = None
 
 
+def _pose_list(pose: BoxPose) -> list[float]:
+    p = pose
+    values = (p.pitch_deg, p.roll_deg, p.yaw_deg, p.distance_m, p.u, p.v, p.focal_px)
+    return [round(float(v), 4) for v in values]
+
+
 class PointMapSource(Protocol):
     """Gives a point map for the best frame and the stabilised mask."""
 
@@ -138,10 +144,14 @@ class BoxGeometryPointMap:
             confidence=fit_confidence(fit.iou),
             details={
                 "fit_iou": round(fit.iou, 4),
+                "pitch_tolerance_deg": round(min(fit.pitch_tolerance_deg, 99.0), 3),
                 "focal_px": round(fit.pose.focal_px, 1),
                 "fit_pitch_deg": round(fit.pose.pitch_deg, 3),
                 "roll_deg": round(fit.pose.roll_deg, 3),
                 "yaw_deg": round(fit.pose.yaw_deg, 3),
+                # the whole fitted pose (pitch, roll, yaw, distance m, u, v px, focal px), so
+                # that the box's silhouette can be redrawn (benches compare it to the truth)
+                "box_pose": _pose_list(fit.pose),
                 "box_corners_px": np.round(fit.pose.corners_px(), 1).tolist(),
             },
             model_mask=model_mask,

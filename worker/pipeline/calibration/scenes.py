@@ -27,6 +27,14 @@ from worker.pipeline.calibration.box import (
     box_faces,
     ray_hits,
 )
+from worker.pipeline.calibration.scene_extras import (
+    WIDE_TABLES,
+    WIDE_WOOD,
+    cast_shadow,
+    distort,
+    distort_points,
+    paint_clutter,
+)
 from worker.pipeline.camera import camera_to_world, focal_from_hfov, intrinsics
 
 _WOOD = ((196, 150, 100), (210, 170, 120), (185, 135, 85), (220, 180, 130), (175, 130, 90))
@@ -65,6 +73,20 @@ class SceneParams:
     occluders: bool = True
     noise_sigma: float = 3.0
     camera_effects: bool = True
+    wide: bool = False
+    clutter: int = 0
+    shadow: bool = False
+    distortion_k1: tuple[float, float] = (0.0, 0.0)
+
+
+# The wider world the trust threshold is measured on (``bench/bench_calibration_trust.py``):
+# steeper cameras, wooden tables, other woods, clutter, hard shadows, partial views and phone
+# lens distortion. Its extras come from their own random stream, so a seed's default scene is
+# unchanged.
+WIDE = SceneParams(
+    pitch_deg=(0.0, 60.0), box_width_frac=(0.3, 0.75), box_u_frac=(0.3, 0.7),
+    box_v_frac=(0.45, 0.8), wide=True, clutter=4, shadow=True, distortion_k1=(-0.12, 0.05),
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -163,7 +185,11 @@ def _wood(shape: tuple[int, ...], coord: np.ndarray, rng: np.random.Generator) -
 
 
 def render_background(
-    camera: Camera, yaw_deg: float, center: np.ndarray, rng: np.random.Generator
+    camera: Camera,
+    yaw_deg: float,
+    center: np.ndarray,
+    rng: np.random.Generator,
+    extras: np.random.Generator | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ray-cast table, wall, torso and box.
 
@@ -188,6 +214,8 @@ def render_background(
     pt = c + t_table[..., None] * d
     on_table = (t_table > 0) & (np.hypot(pt[..., 0], pt[..., 2] - 0.3) < 2.5)
     table = np.array(_TABLES[rng.integers(len(_TABLES))], float)
+    if extras is not None:
+        table = np.array(WIDE_TABLES[extras.integers(len(WIDE_TABLES))], float)
     grain = 1.0 + 0.04 * np.sin(25 * pt[..., 0] + 4 * np.sin(3 * pt[..., 2]))
     table_lit = ambient + (1 - ambient) * max(-light[1], 0.0)
     rgb = np.where(on_table[..., None], table * (table_lit * grain)[..., None], rgb)
@@ -204,6 +232,8 @@ def render_background(
 
     # The box.
     wood = np.array(_WOOD[rng.integers(len(_WOOD))], float)
+    if extras is not None:
+        wood = np.array(WIDE_WOOD[extras.integers(len(WIDE_WOOD))], float)
     best = np.full((h, w), np.inf)
     mask = np.zeros((h, w), np.uint8)
     floor_hit = np.zeros((h, w), bool)
@@ -284,8 +314,13 @@ def render_scene(
     """
     params = params or SceneParams()
     rng = np.random.default_rng(seed)
+    extras = np.random.default_rng([seed, 7919]) if params.wide else None
     camera, yaw, center = sample_camera(rng, params)
-    base, mask, floor_hit = render_background(camera, yaw, center, rng)
+    base, mask, floor_hit = render_background(camera, yaw, center, rng, extras)
+    if extras is not None:
+        paint_clutter(base, camera, mask, params.clutter, extras)
+        if params.shadow:
+            cast_shadow(base, extras)
     base = np.clip(base, 0, 255).astype(np.uint8)
     _paint_cubes(base, camera, yaw, floor_hit, rng)
     corners_px = camera.project(box_corners(yaw, center))
@@ -310,4 +345,9 @@ def render_scene(
             _, buf = cv2.imencode(".jpg", out[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
             out = np.ascontiguousarray(cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1])
         frames.append(out)
+    k1 = extras.uniform(*params.distortion_k1) if extras is not None else 0.0
+    if k1:
+        frames = [distort(f, k1) for f in frames]
+        mask = distort(mask, k1, cv2.INTER_NEAREST)
+        corners_px = distort_points(corners_px, k1, (w, h))
     return Scene(frames, mask, camera, yaw, (0.0, 0.0, 0.0), corners_px)

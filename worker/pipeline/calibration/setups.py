@@ -16,6 +16,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from worker.pipeline.calibration.automatic import AUTO_TRUST_CONFIDENCE
 from worker.pipeline.calibration.overlay import horizon_line
 from worker.pipeline.camera import Calibration, focal_from_hfov
 from worker.pipeline.errors import CalibrationError
@@ -49,8 +50,11 @@ class SavedSetup:
 
 def setup_from_calibration(name: str, cal: Calibration, source: str = "") -> SavedSetup:
     """Turn a calibration into a named setup. Raises CalibrationError for an uncalibrated one."""
-    if cal.pitch_deg is None:
-        raise CalibrationError("An uncalibrated result cannot be saved as a camera setup.")
+    if cal.pitch_deg is None or not cal.trusted:
+        raise CalibrationError(
+            "Only a trusted calibration can be saved as a camera setup (this one is "
+            + ("uncalibrated)." if cal.pitch_deg is None else "not trusted).")
+        )
     size = cal.details.get("image_size")
     focal = cal.details.get("focal_px")
     return SavedSetup(
@@ -80,8 +84,17 @@ def setup_to_calibration(setup: SavedSetup, size: tuple[int, int] | None = None)
                 f"The camera setup {setup.name!r} was measured on {w0}×{h0} frames but this "
                 f"recording is {w}×{h}; it is not the same camera placement. Calibrate again."
             )
+    # A setup is a person's choice of a stored measurement; one measured automatically is
+    # trusted only as far as that measurement was (setups saved before trust existed).
+    trusted = setup.method != "auto" or setup.confidence >= AUTO_TRUST_CONFIDENCE
+    reason = (
+        f"Applied: the saved camera setup {setup.name!r}."
+        if trusted
+        else f"Not applied: the saved camera setup {setup.name!r} was measured automatically "
+        f"with a confidence of {setup.confidence:.2f}, too low to trust."
+    )
     details: dict[str, Any] = {"setup": setup.name, "setup_method": setup.method,
-                               "setup_created": setup.created}  # fmt: skip
+                               "setup_created": setup.created, "reason": reason}  # fmt: skip
     size = size or setup.image_size
     if size is not None:
         # The horizon for the page's overlay, with the setup's focal length scaled to this frame.
@@ -91,7 +104,9 @@ def setup_to_calibration(setup: SavedSetup, size: tuple[int, int] | None = None)
             focal = float(setup.focal_px) * w / float(setup.image_size[0])
         horizon = horizon_line(setup.pitch_deg, setup.roll_deg, focal, (w, h))
         details |= {"image_size": [w, h], "focal_px": round(focal, 1), "horizon_px": horizon}
-    return Calibration(setup.pitch_deg, setup.roll_deg, "setup", setup.confidence, details)
+    return Calibration(
+        setup.pitch_deg, setup.roll_deg, "setup", setup.confidence, details, trusted=trusted
+    )
 
 
 def save_setup(setup: SavedSetup, path: str | Path) -> Path:

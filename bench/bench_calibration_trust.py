@@ -1,0 +1,143 @@
+"""Error vs confidence of the automatic box calibration, and the trust threshold it supports.
+
+Renders labelled scenes of ``scenes.WIDE`` (synthetic: known pitch, roll and box mask; wooden
+tables, other woods, clutter, shadows, partial views, lens distortion), runs the ``auto``
+method on a few frames of each, and prints, per confidence band, how many scenes fall there and
+their |pitch error|. The threshold is chosen on the TUNING seeds only: the lowest confidence at
+which the results that pass every other trust rule have a 95th-percentile error <= 3°, plus one
+step of margin (the trusted sample is small). The
+HELD-OUT seeds (never used to choose anything) are then reported with that threshold:
+coverage (trusted / all), median and max |pitch error| and box-mask IoU among the trusted.
+
+    .venv/bin/python bench/bench_calibration_trust.py [--tune 80] [--held-out 40] [--frames 6]
+        [--jsonl rows.jsonl]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from worker.pipeline.calibration import calibrate_frames
+from worker.pipeline.calibration.automatic import AUTO_TRUST_CONFIDENCE, box_trust
+from worker.pipeline.calibration.box import BoxPose
+from worker.pipeline.calibration.boxfit import render_silhouette
+from worker.pipeline.calibration.scenes import WIDE, render_scene
+from worker.pipeline.errors import CalibrationError
+
+HELD_OUT_BASE = 100_000  # held-out seeds start here; tuning seeds are 0..N-1
+BANDS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.01)
+THRESHOLDS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+
+
+def measure(seed: int, n_frames: int) -> dict[str, Any]:
+    scene = render_scene(seed, WIDE, n_frames=n_frames)
+    truth_p, truth_r = scene.camera.pitch_deg, scene.camera.roll_deg
+    row: dict[str, Any] = {"seed": seed, "pitch": truth_p, "roll": truth_r}
+    t0 = time.perf_counter()
+    try:
+        cal = calibrate_frames(list(enumerate(scene.frames)), "auto")
+    except CalibrationError as exc:
+        return row | {"failed": exc.reason, "seconds": time.perf_counter() - t0}
+    d = cal.details
+    pose = d.get("box_pose")
+    iou = float("nan")
+    if pose:
+        w, h = scene.camera.size
+        sil = render_silhouette(BoxPose(*pose[:6], focal_px=pose[6], size=(w, h)), 1) > 0.5
+        gt = scene.mask > 0
+        iou = float((sil & gt).sum() / max((sil | gt).sum(), 1))
+    assert cal.pitch_deg is not None
+    others = box_trust(1.0, d["frames_kept"], d["frames_used"], cal.pitch_deg, cal.roll_deg)
+    return row | {
+        "est_pitch": cal.pitch_deg,
+        "est_roll": cal.roll_deg,
+        "err": abs(cal.pitch_deg - truth_p),
+        "roll_err": abs(cal.roll_deg - truth_r),
+        "confidence": cal.confidence,
+        "tolerance": d.get("pitch_tolerance_deg"),
+        "fit_iou": d.get("fit_iou"),
+        "cut": d.get("box_cut_by_frame"),
+        "kept": d.get("frames_kept"),
+        "other_rules_ok": not others,
+        "iou": iou,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def band_table(rows: list[dict[str, Any]], title: str) -> None:
+    print(f"\n{title}: {len(rows)} scenes, {sum('failed' in r for r in rows)} with no box found")
+    print(f"{'confidence':>12} {'n':>4} {'n ok*':>6} {'median|e|':>10} {'p95|e|':>8} {'max|e|':>8}")
+    for lo, hi in itertools.pairwise(BANDS):
+        sel = [r for r in rows if "err" in r and lo <= r["confidence"] < hi]
+        ok = [r["err"] for r in sel if r["other_rules_ok"]]
+        errs = np.array([r["err"] for r in sel])
+        if len(errs) == 0:
+            print(f"{lo:5.2f}-{min(hi, 1):4.2f} {0:>6}")
+            continue
+        p95 = np.percentile(errs, 95)
+        print(f"{lo:5.2f}-{min(hi, 1):4.2f} {len(errs):>6} {len(ok):>6} {np.median(errs):>10.2f} "
+              f"{p95:>8.2f} {errs.max():>8.2f}")  # fmt: skip
+    print("  (* ok = also passes the other trust rules: frames kept, plausible pitch/roll)")
+
+
+def trusted_stats(rows: list[dict[str, Any]], threshold: float) -> dict[str, float]:
+    tr = [r for r in rows if "err" in r and r["other_rules_ok"] and r["confidence"] >= threshold]
+    errs = np.array([r["err"] for r in tr]) if tr else np.array([np.nan])
+    ious = np.array([r["iou"] for r in tr]) if tr else np.array([np.nan])
+    return {
+        "threshold": threshold,
+        "trusted": len(tr),
+        "coverage": len(tr) / max(len(rows), 1),
+        "median_err": float(np.median(errs)),
+        "p95_err": float(np.percentile(errs, 95)),
+        "max_err": float(errs.max()),
+        "miou": float(np.nanmean(ious)),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--tune", type=int, default=80)
+    ap.add_argument("--held-out", type=int, default=40)
+    ap.add_argument("--frames", type=int, default=6)
+    ap.add_argument("--jsonl", type=Path, default=None, help="also write every row here")
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    tune = [measure(s, args.frames) for s in range(args.tune)]
+    held = [measure(HELD_OUT_BASE + s, args.frames) for s in range(args.held_out)]
+    if args.jsonl:
+        with args.jsonl.open("w") as fh:
+            for name, rows in (("tune", tune), ("held_out", held)):
+                for r in rows:
+                    fh.write(json.dumps({"set": name, **r}) + "\n")
+    band_table(tune, "TUNING scenes (synthetic, scenes.WIDE seeds 0..)")
+    print("\nthreshold  trusted coverage median|e| p95|e| max|e|  mIoU   (tuning)")
+    chosen = None
+    for t in THRESHOLDS:
+        st = trusted_stats(tune, t)
+        print(f"{t:9.2f} {st['trusted']:8d} {st['coverage']:8.0%} {st['median_err']:9.2f} "
+              f"{st['p95_err']:6.2f} {st['max_err']:6.2f} {st['miou']:6.3f}")  # fmt: skip
+        if chosen is None and st["trusted"] and st["p95_err"] <= 3.0:
+            chosen = t
+    margin = None if chosen is None else THRESHOLDS[min(THRESHOLDS.index(chosen) + 1, 8)]
+    print(f"\nlowest threshold with p95 <= 3° on tuning: {chosen}; with one step of margin: "
+          f"{margin} (shipped: AUTO_TRUST_CONFIDENCE = {AUTO_TRUST_CONFIDENCE})")  # fmt: skip
+    band_table(held, f"HELD-OUT scenes (seeds {HELD_OUT_BASE}.., never tuned on)")
+    st = trusted_stats(held, AUTO_TRUST_CONFIDENCE)
+    print(f"\nheld-out at {AUTO_TRUST_CONFIDENCE}: trusted {st['trusted']}/{len(held)} "
+          f"({st['coverage']:.0%}), median |e| {st['median_err']:.2f}°, p95 {st['p95_err']:.2f}°, "
+          f"max {st['max_err']:.2f}°, box mIoU {st['miou']:.3f}")  # fmt: skip
+    secs = [r["seconds"] for r in tune + held]
+    print(f"calibration per scene ({args.frames} frames 640x360): median {np.median(secs):.1f} s")
+
+
+if __name__ == "__main__":
+    main()
