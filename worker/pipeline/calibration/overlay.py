@@ -107,6 +107,9 @@ def write_overlay(rgb: np.ndarray, cal: Calibration, path: str | Path) -> Path:
     the suffix); returns the path."""
     import cv2
 
+    from worker.pipeline.faces import blur_faces
+
     path = Path(path)
+    rgb, _ = blur_faces(rgb)  # every picture written has its faces blurred
     cv2.imwrite(str(path), cv2.cvtColor(draw_calibration(rgb, cal), cv2.COLOR_RGB2BGR))
     return path
