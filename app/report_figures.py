@@ -205,3 +205,98 @@ def angle_boxes(
         "per visit are in the angle table below."
     )
     return {"data": traces, "layout": layout, "alt": alt}
+
+
+# ---- movement over visits (issue 13) -----------------------------------------------------
+
+Band = tuple[float, float, float]  # (lowest, median, highest) among healthy recordings
+
+
+def _band_traces(band: Band, x_range: list[str], name: str) -> list[dict[str, Any]]:
+    low, median, high = band
+    x0, x1 = x_range
+    return [
+        {
+            "type": "scatter",
+            "mode": "lines",
+            "name": f"{name} {low:.2f}–{high:.2f}",
+            "x": [x0, x1, x1, x0, x0],
+            "y": [low, low, high, high, low],
+            "fill": "toself",
+            "fillcolor": "rgba(22,163,74,0.15)",
+            "line": {"width": 0},
+            "hoverinfo": "skip",
+        },
+        {
+            "type": "scatter",
+            "mode": "lines",
+            "name": f"healthy median {median:.2f}",
+            "x": [x0, x1],
+            "y": [median, median],
+            "line": {"dash": "dot", "color": "#166534"},
+        },
+    ]
+
+
+def measure_series(
+    by_side: Series, *, title: str, y_title: str, unit: str, band: Band | None = None
+) -> Figure | None:
+    """One movement measure (e.g. median cycle time, s) per side over visits, with the
+    healthy reference members' range (lowest–highest, and median) when known."""
+    dates = [d for pts in by_side.values() for d, _ in pts]
+    if not dates:
+        return None
+    x_range = _date_range(dates)
+    traces = _lines(by_side)
+    alt = _alt(by_side, unit)
+    if band is not None:
+        traces += _band_traces(band, x_range, "healthy range")
+        alt += f" Healthy range {band[0]:.2f} to {band[2]:.2f}, median {band[1]:.2f}."
+    layout = {
+        "title": {"text": title},
+        "height": 320,
+        "margin": {"t": 40},
+        "xaxis": _date_axis(x_range),
+        "yaxis": {"title": {"text": y_title}},
+    }
+    return {"data": traces, "layout": layout, "alt": alt}
+
+
+def phase_series(by_phase: Mapping[str, Series], bands: Mapping[str, Band]) -> Figure | None:
+    """Per-phase deviation scores over visits: phase -> side -> [(ISO date, score)]; one
+    colour per phase, solid / dashed per side. The healthy range per phase goes into the text
+    alternative (and the table beside the chart): five overlapping bands would hide the lines.
+    """
+    dates = [d for sides in by_phase.values() for pts in sides.values() for d, _ in pts]
+    if not dates:
+        return None
+    all_sides = sorted({side for sides in by_phase.values() for side in sides})
+    traces = [
+        {
+            "type": "scatter",
+            "mode": "lines+markers",
+            "name": f"{phase} ({side})" if len(all_sides) > 1 else phase,
+            "x": [d for d, _ in pts],
+            "y": [v for _, v in pts],
+            "line": {"color": visit_colour(j), "dash": "solid" if k == 0 else "dash"},
+        }
+        for j, (phase, sides) in enumerate(by_phase.items())
+        for k, side in enumerate(all_sides)
+        if (pts := sides.get(side))
+    ]
+    parts = [_alt(sides, phase).removesuffix(".") for phase, sides in by_phase.items() if sides]
+    alt = "Deviation score within each movement phase. " + ". ".join(parts) + "."
+    if bands:
+        alt += (
+            " Healthy range per phase: "
+            + "; ".join(f"{p} {lo:.2f} to {hi:.2f}" for p, (lo, _, hi) in bands.items())
+            + "."
+        )
+    layout = {
+        "title": {"text": "Deviation score per movement phase over visits"},
+        "height": 340,
+        "margin": {"t": 40},
+        "xaxis": _date_axis(_date_range(dates)),
+        "yaxis": {"title": {"text": "score within the phase (healthy ≈ 1)"}, "rangemode": "tozero"},
+    }
+    return {"data": traces, "layout": layout, "alt": alt}

@@ -9,7 +9,8 @@ The manifest is a CSV file with a header row; columns (extra columns are ignored
     severity    optional, informational
     synthetic   optional 0/1; otherwise read from the folder's summary.json
 
-``bbt synth`` writes such a manifest.
+``bbt synth`` writes such a manifest. The members' filter settings (summary.json, which must
+agree) and movement-phase labels (movement.json, for per-phase scores) go into the reference.
 """
 
 from __future__ import annotations
@@ -24,7 +25,10 @@ from typing import TYPE_CHECKING
 from worker.pipeline.errors import ReferenceBuildError
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from worker.pipeline.artifacts import AngleTable
+    from worker.pipeline.filtering import FilterParams
     from worker.pipeline.reference import MemberRecording
 
 
@@ -50,7 +54,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def read_manifest(path: Path) -> list[tuple[MemberRecording, AngleTable]]:
     """Read a manifest and the angle tables it lists (see the module docstring)."""
-    from worker.pipeline.artifacts import SUMMARY_JSON, read_angles, read_summary
+    from worker.pipeline.artifacts import read_angles
+
+    return [(member, read_angles(folder)) for member, folder in manifest_folders(path)]
+
+
+def manifest_folders(path: Path) -> list[tuple[MemberRecording, Path]]:
+    """Read a manifest: each healthy member and its analysis folder (checked to exist)."""
+    from worker.pipeline.artifacts import SUMMARY_JSON, read_summary
     from worker.pipeline.reference import MemberRecording
 
     if not path.is_file():
@@ -83,8 +94,30 @@ def read_manifest(path: Path) -> list[tuple[MemberRecording, AngleTable]]:
                 read_summary(folder).get("synthetic", False)
             )
         member = MemberRecording(subject_id=subject, recording_id=folder.name, synthetic=synthetic)
-        out.append((member, read_angles(folder)))
+        out.append((member, folder))
     return out
+
+
+def read_members(
+    path: Path,
+) -> tuple[list[tuple[MemberRecording, AngleTable]], FilterParams, list[np.ndarray | None]]:
+    """A manifest's members with their angle tables, the filter settings they share (from
+    their summary.json) and each one's movement-phase labels (from movement.json, None
+    without it): what ``build_reference`` takes.
+
+    Raises:
+        ReferenceBuildError: a bad manifest, or members analysed with different settings.
+    """
+    from worker.pipeline.artifacts import SUMMARY_JSON, read_angles, read_summary
+    from worker.pipeline.reference import common_filtering, read_phase_labels
+
+    members, summaries, phases = [], [], []
+    for member, folder in manifest_folders(path):
+        table = read_angles(folder)
+        members.append((member, table))
+        summaries.append(read_summary(folder) if (folder / SUMMARY_JSON).is_file() else {})
+        phases.append(read_phase_labels(folder, table.times_s))
+    return members, common_filtering(summaries), phases
 
 
 def run_build(args: argparse.Namespace) -> int:
@@ -94,7 +127,7 @@ def run_build(args: argparse.Namespace) -> int:
 
     if args.out.exists():
         raise ReferenceBuildError(f"{args.out} exists; reference versions are immutable.")
-    members = read_manifest(args.manifest)
+    members, filtering, phases = read_members(args.manifest)
     params = ReferenceParams()
     for field, value in (
         ("k", args.k),
@@ -110,7 +143,9 @@ def run_build(args: argparse.Namespace) -> int:
         if frac == 0.0:
             print(f"{stage}...", file=sys.stderr)
 
-    ref = build_reference(members, params, progress, version=args.version)
+    ref = build_reference(
+        members, params, progress, version=args.version, filtering=filtering, phases=phases
+    )
     save_reference(ref, args.out)
     print(json.dumps({"written": str(args.out), **ref.summary()}, indent=2))
     return 0

@@ -26,6 +26,18 @@ def _read(folder: str, _mtime: float) -> dict[str, Any] | None:
         return None
 
 
+def read_cached(folder: Path | None) -> dict[str, Any] | None:
+    """The analysis folder's movement.json (read once per change), or None without one.
+    Shared between callers: do not modify."""
+    if folder is None:
+        return None
+    try:
+        mtime = (folder / MOVEMENT_JSON).stat().st_mtime
+    except OSError:
+        return None
+    return _read(str(folder), mtime)
+
+
 def _nearest_overlay(time_s: float, overlays: list[str], fps: float) -> str | None:
     """The overlay file (``frame_00042.png``) nearest in time, or None."""
     best, gap = None, float("inf")
@@ -72,12 +84,7 @@ def movement_view(
     """What ``_movement.html`` shows, or None when the folder has no movement.json."""
     if folder is None or summary is None:
         return None
-    path = folder / MOVEMENT_JSON
-    try:
-        mtime = path.stat().st_mtime
-    except OSError:
-        return None
-    data = _read(str(folder), mtime)
+    data = read_cached(folder)
     if data is None:
         return None
     fps = float((summary.get("frames") or {}).get("fps") or 22.0)

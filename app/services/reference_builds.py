@@ -18,18 +18,22 @@ from app import storage
 from app.models import Recording, ReferenceSet, RefStatus
 from worker.pipeline import artifacts, reference
 from worker.pipeline.artifacts import AngleTable
+from worker.pipeline.filtering import FilterParams
 
 Progress = Callable[[str, float], None]
 
 
 @dataclass(frozen=True)
 class BuildInputs:
-    """The member recordings' angle tables, with the subject each belongs to."""
+    """The member recordings' angle tables, with the subject each belongs to, the filter
+    settings they share and each one's movement-phase labels (None: no movement.json)."""
 
     pairs: list[tuple[reference.MemberRecording, AngleTable]]
     params: reference.ReferenceParams
     version: str
     n_subjects: int
+    filtering: FilterParams | None = None
+    phases: list[np.ndarray | None] | None = None
 
 
 def is_built(row: ReferenceSet) -> bool:
@@ -41,31 +45,48 @@ def start(session: Session, *, row: ReferenceSet) -> None:
 
 
 def inputs(session: Session, *, row: ReferenceSet) -> BuildInputs:
-    """Read every member's angles.
+    """Read every member's angles, filter settings (summary.json) and phase labels
+    (movement.json).
 
     Raises:
         ValueError: a member has not been analysed, or there are no members.
+        ReferenceBuildError: the members were analysed with different filter settings.
     """
     pairs = []
+    summaries = []
+    phases: list[np.ndarray | None] = []
     for m in row.members:
         rec = session.get(Recording, m.recording_id)
         if rec is None or rec.artifact_dir is None:
             raise ValueError(f"healthy recording #{m.recording_id} has not been analysed")
         subject = rec.healthy_subject.code if rec.healthy_subject else f"H{m.healthy_subject_id}"
         member = reference.MemberRecording(subject, str(rec.id), synthetic=rec.synthetic)
-        pairs.append((member, artifacts.read_angles(storage.media_path(rec.artifact_dir))))
+        folder = storage.media_path(rec.artifact_dir)
+        table = artifacts.read_angles(folder)
+        pairs.append((member, table))
+        has_summary = (folder / artifacts.SUMMARY_JSON).is_file()
+        summaries.append(artifacts.read_summary(folder) if has_summary else {})
+        phases.append(reference.read_phase_labels(folder, table.times_s))
     if not pairs:
         raise ValueError("no healthy recordings selected")
     known = {f.name for f in fields(reference.ReferenceParams)}
     given = {k: v for k, v in (row.params or {}).items() if k in known}
     params = reference.ReferenceParams(**given)
     subjects = {m.subject_id for m, _ in pairs}
-    return BuildInputs(pairs, params, row.version, len(subjects))
+    filtering = reference.common_filtering(summaries)
+    return BuildInputs(pairs, params, row.version, len(subjects), filtering, phases)
 
 
 def compute(build: BuildInputs, progress: Progress | None = None) -> reference.Reference:
     """The pipeline's reference build (the slow part: minutes for a large set)."""
-    return reference.build_reference(build.pairs, build.params, progress, build.version)
+    return reference.build_reference(
+        build.pairs,
+        build.params,
+        progress,
+        build.version,
+        filtering=build.filtering,
+        phases=build.phases,
+    )
 
 
 def store(

@@ -20,6 +20,7 @@ from app.angle_labels import ARM, FINGERS, LABELS, meaning
 from app.models import Patient, Recording, ReferenceSet, Score, Status, Visit
 from app.score_meaning import HealthyRange
 from app.services import artifact_cache as cache
+from app.services import report_movement
 from app.services.results import active_reference, healthy_range, latest_score, umap_figure
 from worker.pipeline.artifacts import ANGLES_CSV
 from worker.pipeline.kinematics import ANGLE_NAMES
@@ -232,6 +233,7 @@ def patient_report(
         "has_age_sex": bool(patient.birth_year and patient.sex),
         **_distribution_figs(rows, healthy_quantiles(ref)),
     }
+    ctx.update(report_movement.movement_context(session, rows, ref))
     ctx["compare"] = compare(rows, visits, band, a, b)
     return ctx
 

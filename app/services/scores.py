@@ -9,6 +9,7 @@ from __future__ import annotations
 import datetime as dt
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from sqlalchemy import Select, func, select
@@ -47,6 +48,13 @@ def _finite(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(float(x)) else float(x)
 
 
+def phases_column(result: scoring.ScoreResult) -> dict[str, Any]:
+    """``Score.phases``: {"phases": {phase: {score, percentile, healthy_band, reason, ...}},
+    "reason": why there are none ("" when computed)}, as strict JSON (PostgreSQL refuses NaN)."""
+    d = result.as_dict()
+    return dict(artifacts.finite_json({"phases": d["phases"], "reason": d["phases_reason"]}))
+
+
 def score(session: Session, *, recording: Recording, reference: ReferenceSet) -> str:
     """Score ``recording`` against ``reference`` and store it (replacing an earlier score of
     the pair; not committed). Writes ``umap-<version>.npz`` beside the analysis.
@@ -61,9 +69,9 @@ def score(session: Session, *, recording: Recording, reference: ReferenceSet) ->
     if not may_score(recording, reference):
         return "skipped"
     folder = storage.media_path(recording.artifact_dir)
-    result = scoring.score_recording(
-        artifacts.read_angles(folder), load_reference(reference.artifact_path)
-    )
+    # score_folder recomputes the angles with the reference's filter settings when they
+    # differ, and scores each movement phase from the folder's movement.json (issue 13)
+    result = scoring.score_folder(folder, load_reference(reference.artifact_path))
     umap_file = folder / f"umap-{reference.version}.npz"
     if result.scorable and result.umap is not None:
         np.savez_compressed(
@@ -79,7 +87,8 @@ def score(session: Session, *, recording: Recording, reference: ReferenceSet) ->
     if row is None:
         row = Score(recording_id=recording.id, reference_set_id=reference.id)
         session.add(row)
-    row.reference_version = str(result.reference_version or reference.version)
+    # the row's name (what the clinic sees; an app build names its file the same)
+    row.reference_version = reference.version
     row.scorable = bool(result.scorable)
     row.reason = result.reason
     row.ratio = _finite(result.score)
@@ -87,6 +96,7 @@ def score(session: Session, *, recording: Recording, reference: ReferenceSet) ->
     row.baseline_b = _finite(result.B)
     row.percentile = _finite(result.percentile)
     row.frames_used = int(result.frames_used) if result.frames_used is not None else None
+    row.phases = phases_column(result)
     row.umap_path = storage.stored_path(umap_file) if umap_file.exists() else None
     row.created_at = utcnow()
     return "scored" if result.scorable else "unscorable"
