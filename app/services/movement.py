@@ -14,6 +14,8 @@ from app.models import Recording
 from worker.pipeline.movement import MOVEMENT_JSON, PHASES, read_movement
 
 COUNT_TOLERANCE = 2  # blocks: a larger difference from the therapist's count is flagged
+TEST_S = 60.0  # the BBT counts blocks moved in 60 s
+FULL_TEST_S = 55.0  # a shorter recording holds only part of the test: counts not comparable
 _EDGES = ("start_s", "grasp_start_s", "grasp_end_s", "release_start_s", "release_end_s",
           "end_s")  # fmt: skip
 
@@ -94,7 +96,9 @@ def movement_view(
         duration = max(duration, float(cycles[-1]["end_s"]))
     therapist = recording.block_count
     video = int(data.get("transports") or 0)
-    differs = therapist is not None and abs(video - therapist) > COUNT_TOLERANCE
+    media_s = float((summary.get("media") or {}).get("duration_s") or duration)
+    partial = media_s < FULL_TEST_S
+    differs = not partial and therapist is not None and abs(video - therapist) > COUNT_TOLERANCE
     overlays = list(summary.get("overlays") or [])
     return {
         "data": data,
@@ -102,6 +106,8 @@ def movement_view(
         "therapist": therapist,
         "difference": None if therapist is None else video - therapist,
         "differs": differs,
+        "partial_s": round(media_s, 1) if partial and therapist is not None else None,
+        "test_s": TEST_S,
         "tolerance": COUNT_TOLERANCE,
         "timeline": _timeline(cycles, duration, overlays, fps, recording.id) if duration else [],
         "cycles": cycles,

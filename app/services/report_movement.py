@@ -21,7 +21,7 @@ from app import report_figures
 from app.models import Recording, ReferenceMember, ReferenceSet, Status
 from app.report_figures import Band
 from app.services import artifact_cache as cache
-from app.services.movement import read_cached
+from app.services.movement import FULL_TEST_S, read_cached
 from app.services.reference_cache import load_reference
 from worker.pipeline.errors import InvalidReferenceError
 from worker.pipeline.movement import PHASES
@@ -44,9 +44,13 @@ class MovementRow:
 
     @property
     def count_diff(self) -> int | None:
-        """Video transports minus the therapist's count, or None without both."""
+        """Video transports minus the therapist's count, or None without both (or when the
+        recording is shorter than the test, so the counts are not comparable)."""
         blocks = self.row.rec.block_count
-        return None if self.transports is None or blocks is None else self.transports - blocks
+        seconds = float((self.row.rec.media or {}).get("duration_s") or 0.0)
+        if self.transports is None or blocks is None or seconds < FULL_TEST_S:
+            return None
+        return self.transports - blocks
 
 
 def _num(x: Any) -> float | None:

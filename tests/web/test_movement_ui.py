@@ -12,11 +12,15 @@ from app.config import get_settings
 from app.services import analyses
 
 
-def _done_recording(db: Any, factory: Any, block_count: int | None) -> Any:
+def _done_recording(
+    db: Any, factory: Any, block_count: int | None, duration_s: float = 60.0
+) -> Any:
     from worker.pipeline import synth
 
-    root = get_settings().media_root / "analyses" / "syn-mv"
-    manifest = synth.write_synthetic_set(root, 1, "healthy", 0.0, 13, duration_s=10.0, plot=False)
+    root = get_settings().media_root / "analyses" / f"syn-mv-{duration_s:.0f}"
+    manifest = synth.write_synthetic_set(
+        root, 1, "healthy", 0.0, 13, duration_s=duration_s, plot=False
+    )
     with manifest.open(newline="") as fh:
         src = manifest.parent / next(csv.DictReader(fh))["folder"]
     rec = factory("recording", side="MI", status="done", progress=1.0)
@@ -42,7 +46,7 @@ def test_movement_card_counts_links_and_flags(
 ) -> None:
     rec, movement = _done_recording(db, factory, block_count=3)
     n = movement["transports"]
-    assert n >= 8  # ~10 s of healthy cycles
+    assert n >= 40  # 60 s of healthy cycles
     auth.login()
     html = client.get(f"/recordings/{rec.id}").text
     assert f'<dd id="mv-transports">{n}</dd>' in html
@@ -62,3 +66,13 @@ def test_close_counts_are_not_flagged(auth: Any, client: Any, db: Any, factory: 
     auth.login()
     html = client.get(f"/recordings/{rec.id}").text
     assert 'id="movement"' in html and 'id="mv-count-differs"' not in html
+
+
+def test_a_recording_shorter_than_the_test_is_not_compared(
+    auth: Any, client: Any, db: Any, factory: Any
+) -> None:
+    rec, _ = _done_recording(db, factory, block_count=50, duration_s=10.0)
+    auth.login()
+    html = client.get(f"/recordings/{rec.id}").text
+    assert 'id="mv-count-differs"' not in html  # 10 s of a 60 s test: not comparable
+    assert "covers 10.0 s of the 60 s test" in html
