@@ -40,6 +40,9 @@ class Settings(BaseSettings):
     sam3d_objects_repo: Path | None = None
     sam3d_objects_config: Path | None = None  # checkpoints/<tag>/pipeline.yaml
     var_dir: Path = Path("var")
+    # Faces blurred in every picture the app writes (overlays, calibration frame); off only by
+    # an explicit admin choice (BBT_FACE_BLUR=0). Blurring the stored video is per upload.
+    face_blur: bool = True
 
     # Web
     environment: Literal["development", "test", "production"] = "development"
@@ -182,6 +185,12 @@ class Settings(BaseSettings):
             backend_options=chosen.pose_backend_options(),
             workers=self.pose_workers if workers is None else workers,
         )
+
+    def face_blur_params(self) -> Any:
+        """``worker.pipeline.faces.FaceBlurParams`` from these settings."""
+        from worker.pipeline.faces import FaceBlurParams
+
+        return FaceBlurParams(enabled=self.face_blur)
 
     def queue(self, name: str) -> str:
         return f"{self.queue_prefix}{name}"

@@ -13,7 +13,8 @@ from app.config import Settings, get_settings
 from app.deps import LoginRequiredError, PasswordChangeRequiredError
 from app.guards import RequestGuardMiddleware
 from app.headers import SecurityHeadersMiddleware
-from app.routes import admin, auth, calibration, health, patients, recordings, reports
+from app.routes import admin, auth, calibration, health, patients, people, recordings, reports
+from app.routes import capture as capture_routes
 from app.security import HasherBusyError, restrict_file_modes, signing_key
 from app.templating import STATIC_DIR, render
 from app.timing import ServerTimingMiddleware
@@ -55,8 +56,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(SecurityHeadersMiddleware, hsts=s.secure_cookies)
     app.add_middleware(ServerTimingMiddleware)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
-    for module in (health, auth, patients, recordings, calibration, reports, admin):
+    for module in (health, auth, patients, recordings, calibration, people, reports, admin):
         app.include_router(module.router)
+    app.include_router(capture_routes.router)
 
     @app.exception_handler(LoginRequiredError)
     async def _login_required(request: Request, _exc: LoginRequiredError) -> Response:

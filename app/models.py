@@ -176,6 +176,7 @@ class Recording(Base):
     started_at: Mapped[dt.datetime | None]
     finished_at: Mapped[dt.datetime | None]
     analysed_sha256: Mapped[str | None] = mapped_column(String(64))  # the video "done" is for
+    person_choice: Mapped[int | None]  # the patient, as people.json's index; None = automatic
     deleted_at: Mapped[dt.datetime | None]
     deleted_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
 
@@ -334,6 +335,9 @@ class Score(Base):
     baseline_b: Mapped[float | None]
     percentile: Mapped[float | None]
     frames_used: Mapped[int | None]
+    # per movement phase (issue 13): {"phases": {phase: {score, percentile, healthy_band,
+    # reason, ...}}, "reason": why none}; None = scored before per-phase scores existed
+    phases: Mapped[dict[str, Any] | None]
     umap_path: Mapped[str | None] = mapped_column(String(500))
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     recording: Mapped[Recording] = relationship(back_populates="scores")

@@ -67,12 +67,18 @@ def main() -> None:
     info = video.probe(clip)
     dur = info.duration_s
 
-    decode = timed(lambda: sum(1 for _ in decode.iter_frames(clip, info)))
+    decode_s = timed(lambda: sum(1 for _ in decode.iter_frames(clip, info)))
     analysis.get_estimator("mediapipe")  # model creation is once per process: not timed
     seq_params = analysis.AnalysisParams(workers=1, backend_options=(("concurrent", False),))
     analysis.get_estimator("mediapipe", seq_params.backend_options)
     sequential = timed(lambda: analysis.analyze(clip, "right", seq_params))
     overlapped = timed(lambda: analysis.analyze(clip, "right"))
+    # Issue 10 off: no people detection or patient view, the previous hand search.
+    old_hands = (("follow_hand", False), ("max_num_hands", 1), ("reacquire", False),
+                 ("widen_lost", 1.0))  # fmt: skip
+    before = analysis.AnalysisParams(people=False, max_hand_gap_frames=0, backend_options=old_hands)
+    analysis.get_estimator("mediapipe", before.backend_options)
+    no_people = timed(lambda: analysis.analyze(clip, "right", before))
     cli = timed(lambda: subprocess.run(
         [sys.executable, "-m", "app.cli", "analyze", str(clip), "--hand", "right", "--pitch", "0",
          "--out", str(tmp / "out")], check=True, capture_output=True))  # fmt: skip
@@ -80,14 +86,15 @@ def main() -> None:
     print(f"clip: {clip.name}  {info.width}×{info.height} {info.codec} {info.fps:.0f} fps, "
           f"{dur:.1f} s; {os.cpu_count()} cores\n")  # fmt: skip
     rows = [
-        ("decode only (22 fps resampled RGB)", decode),
+        ("decode only (22 fps resampled RGB)", decode_s),
         ("analyze, sequential (1 thread)", sequential),
+        ("analyze, people + patient view off (before)", no_people),
         ("analyze, decode-ahead + Pose‖Hands", overlapped),
         ("bbt analyze (CLI, incl. start-up, writing)", cli),
     ]
     print(f"{'stage':<44}{'seconds':>9}{'× decode':>10}{'s per s video':>15}")
     for name, secs in rows:
-        print(f"{name:<44}{secs:>9.2f}{secs / decode:>10.2f}{secs / dur:>15.3f}")
+        print(f"{name:<44}{secs:>9.2f}{secs / decode_s:>10.2f}{secs / dur:>15.3f}")
 
 
 if __name__ == "__main__":

@@ -217,22 +217,33 @@ def synthetic_reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out / "reference"
 
 
-@pytest.fixture()
-def active_reference(db: Any, synthetic_reference: Path) -> Any:
-    """An active ReferenceSet row pointing at the session's synthetic reference."""
+def _active_row(db: Any, path: Path, *, version: str, synthetic: bool) -> Any:
     from app.models import ReferenceSet
 
     ref = ReferenceSet(
-        version="R-SYN-TEST",
+        version=version,
         status="active",
-        synthetic=True,
-        artifact_path=str(synthetic_reference),
+        synthetic=synthetic,
+        artifact_path=str(path),
         baseline_b=16.0,
         explained_variance={"ratio": [0.5, 0.2, 0.1]},
     )
     db.add(ref)
     db.commit()
     return ref
+
+
+@pytest.fixture()
+def active_reference(db: Any, synthetic_reference: Path) -> Any:
+    """An active ReferenceSet row pointing at the session's synthetic reference."""
+    return _active_row(db, synthetic_reference, version="R-SYN-TEST", synthetic=True)
+
+
+@pytest.fixture()
+def stand_in_reference(db: Any, synthetic_reference: Path) -> Any:
+    """The same file as a clinic's (non-synthetic) active reference, for tests of the path a
+    real recording takes: real recordings are never scored against a synthetic reference."""
+    return _active_row(db, synthetic_reference, version="R-STAND-IN", synthetic=False)
 
 
 @pytest.fixture()

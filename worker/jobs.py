@@ -15,11 +15,12 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import replace
 
 from app.config import get_settings
 from app.db import session_scope
 from app.models import Recording, ReferenceSet
-from app.services import analyses, reference_builds, scores
+from app.services import analyses, face_privacy, reference_builds, scores
 from app.services.analyses import AnalysisJob
 from app.services.jobs import DB_OUTAGE_ERRORS
 from worker.pipeline import artifacts
@@ -87,6 +88,9 @@ def run_analysis(recording_id: int) -> str:
         if analyses.is_done(rec):
             return "done"
         job = analyses.start(s, recording=rec)
+        params = get_settings().analysis_params()
+        if rec.person_choice is not None:  # the therapist chose the patient (issue 10)
+            params = replace(params, person=rec.person_choice)
         s.commit()
     log.info("recording %s: start", recording_id)
     writer = ProgressWriter(job)
@@ -95,7 +99,7 @@ def run_analysis(recording_id: int) -> str:
             job.video,
             job.hand,
             job.out_dir,
-            get_settings().analysis_params(),
+            params,
             setup=job.setup,
             progress=writer.pipeline_callback(),
         )
@@ -103,6 +107,13 @@ def run_analysis(recording_id: int) -> str:
         return _dropped(job)
     except PipelineError as exc:
         log.info("recording %s: failed (%s)", recording_id, exc.code)
+        if params.person is not None:  # the chosen person could not be measured: say so, and
+            # let "retry" go back to the automatic choice rather than fail the same way again
+            _forget_person(recording_id)
+            reason = (f"{exc.reason} (This was person {params.person + 1}, chosen on the page; "
+                      "retry analyses the automatically chosen patient.)")  # fmt: skip
+            _fail(job, exc.code, reason)
+            return "failed"
         _fail(job, exc.code, exc.reason)
         return "failed"
     except DB_OUTAGE_ERRORS:
@@ -117,6 +128,7 @@ def run_analysis(recording_id: int) -> str:
             return _dropped(job)
         s.commit()
     try:
+        job = _blur_video_if_asked(job, writer)
         writer("scoring", "scoring", STAGE_START["scoring"], force=True)
     except RecordingGoneError:
         return _dropped(job)
@@ -138,6 +150,58 @@ def run_analysis(recording_id: int) -> str:
         s.commit()
     log.info("recording %s: done", recording_id)
     return "done"
+
+
+def _blur_video_if_asked(job: AnalysisJob, writer: ProgressWriter) -> AnalysisJob:
+    """The upload asked for a face-blurred copy only: write it, swap it in for the original,
+    delete the original (``services.face_privacy``). Returns the job for the video now stored.
+    A copy that cannot be made leaves the original, with the reason on the row."""
+    with session_scope() as s:
+        if not face_privacy.video_blur_wanted(s, job=job):
+            return job
+    span = STAGE_START["scoring"] - STAGE_START["kinematics"]
+    writer("pose", "blurring faces in the video", STAGE_START["kinematics"], force=True)
+
+    def progress(frac: float) -> None:
+        writer("pose", f"blurring faces in the video {round(frac * 100)} %",
+               STAGE_START["kinematics"] + frac * span)  # fmt: skip
+
+    try:
+        part, report = face_privacy.write_blurred_copy(job, get_settings(), progress)
+    except RecordingGoneError:
+        raise
+    except DB_OUTAGE_ERRORS:
+        raise
+    except Exception as exc:  # the analysis stands; the original is kept and the page says so
+        log.exception("recording %s: face-blurred copy failed", job.recording_id)
+        with session_scope() as s:
+            face_privacy.note_blur_failure(s, job=job, reason=type(exc).__name__)
+            s.commit()
+        return job
+    with session_scope() as s:
+        swapped = face_privacy.swap_in_blurred(
+            s, job=job, part=part, report=report, settings=get_settings()
+        )
+        if swapped is None:
+            raise RecordingGoneError(job.recording_id)
+        new_job, copy, original = swapped
+        try:
+            s.commit()
+        except BaseException:
+            copy.unlink(missing_ok=True)
+            raise
+    original.unlink(missing_ok=True)
+    log.info("recording %s: stored video replaced by its face-blurred copy", job.recording_id)
+    writer.job = new_job
+    return new_job
+
+
+def _forget_person(recording_id: int) -> None:
+    with session_scope() as s:
+        rec = s.get(Recording, recording_id)
+        if rec is not None:
+            rec.person_choice = None
+            s.commit()
 
 
 def _fail(job: AnalysisJob, code: str, reason: str) -> None:

@@ -1,9 +1,11 @@
-"""``bbt analyze VIDEO --hand left|right [--pitch DEG] [--out DIR]``."""
+"""``bbt analyze VIDEO --hand left|right [--pitch DEG] [--out DIR]``; ``--person N`` or
+``--person-at X,Y`` chooses the patient among the people found."""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from app.config import get_settings
@@ -18,7 +20,31 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=None, help="output folder (default: VIDEO.bbt/)")
     p.add_argument("--backend", default=None, help="pose backend (default: settings)")
     p.add_argument("--workers", type=int, default=None, help="1 = no decode-ahead thread")
+    who = p.add_mutually_exclusive_group()
+    who.add_argument(
+        "--person",
+        type=int,
+        default=None,
+        metavar="N",
+        help="the patient is person N of people.json (default: chosen automatically)",
+    )
+    who.add_argument(
+        "--person-at",
+        type=point,
+        default=None,
+        metavar="X,Y",
+        help="the patient is the person at this point (recording pixels)",
+    )
     p.set_defaults(func=run)
+
+
+def point(text: str) -> tuple[float, float]:
+    """Parse ``X,Y`` into (x, y) pixels."""
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y in pixels, got {text!r}") from None
+    return x, y
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,12 +71,18 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         params = get_settings().analysis_params(args.backend, args.workers)
+        if args.person is not None or args.person_at is not None:
+            params = replace(params, person=args.person, person_at=args.person_at)
         result = analyze_file(args.video, args.hand, out, params, given=given, progress=progress)
     finally:
         bar.close()
     auto_error = result.calibration.details.get("auto_error")
     if auto_error:
         print(f"warning: automatic calibration failed: {auto_error}", file=sys.stderr)
+    if result.people is not None:
+        chosen = result.people.patient
+        print(f"people: {len(result.people.tracks)} found; patient = person {chosen} "
+              f"({result.people.rule}, margin {result.people.margin:.2f})")  # fmt: skip
     valid = int(result.angles.valid.sum())
     print(f"wrote {out}  ({valid}/{len(result.angles.valid)} frames tracked)")
     for w in result.warnings:

@@ -25,7 +25,7 @@ from app.deps import (
     VisitDep,
 )
 from app.models import HealthySubject, Recording, Status, User, Visit
-from app.services import audit, jobs, progress, recordings, results
+from app.services import audit, face_privacy, jobs, progress, recordings, results
 from app.services.recordings import DeletionError, UploadError
 from app.storage import media_path
 from app.templating import flash, render
@@ -65,6 +65,7 @@ async def receive_upload(
             block_count=qp.get("block_count", ""),
             filename=qp.get("filename", ""),
             camera_setup=qp.get("camera_setup", ""),
+            blur_video=qp.get("blur_video", ""),
         )
         length = request.headers.get("content-length")
         stored = await recordings.stream_to_disk(
@@ -247,4 +248,5 @@ def recording_file(
 def recording_overlay(settings: SettingsDep, rec: RecordingDep, name: str) -> Response:
     if "/" in name or not name.endswith((".png", ".jpg")):
         raise HTTPException(404, "No such file.")
-    return FileResponse(_artifact(rec, settings, f"overlays/{name}"))
+    path = _artifact(rec, settings, f"overlays/{name}")
+    return FileResponse(face_privacy.served_image(path, path.parent.parent, settings))

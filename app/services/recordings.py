@@ -42,8 +42,10 @@ from app.models import (
     utcnow,
 )
 from app.services import audit
+from worker.pipeline.calibration.device import sidecar_path
 
 log = logging.getLogger(__name__)
+BLUR_VIDEO = "blur_video"  # media key: the uploader asked for a face-blurred copy only
 VIDEO_EXTENSIONS = (".mp4", ".mov", ".m4v", ".webm", ".mkv", ".avi")
 
 
@@ -64,6 +66,7 @@ class UploadMeta:
     block_count: int | None
     suffix: str  # the video's file extension (".mp4" when unknown)
     camera_setup_id: int | None = None
+    blur_video: bool = False  # keep only a face-blurred copy of the video (services.face_privacy)
 
 
 @dataclass(frozen=True)
@@ -74,7 +77,13 @@ class StoredFile:
 
 
 def parse_meta(
-    *, hand: str, side: str, block_count: str, filename: str, camera_setup: str = ""
+    *,
+    hand: str,
+    side: str,
+    block_count: str,
+    filename: str,
+    camera_setup: str = "",
+    blur_video: str = "",
 ) -> UploadMeta:
     if hand not in ("left", "right"):
         raise UploadError("Choose the hand tested (left or right).")
@@ -95,10 +104,13 @@ def parse_meta(
         if not (text.isascii() and text.isdigit() and len(text) <= 10 and int(text) < 2**31):
             raise UploadError("Choose a camera setup from the list.")
         setup_id = int(text)
+    if blur_video not in ("", "0", "1"):
+        raise UploadError("Choose whether to keep the original video or a face-blurred copy.")
     ext = Path(filename or "").suffix.lower()
     return UploadMeta(
-        hand, side or None, count, ext if ext in VIDEO_EXTENSIONS else ".mp4", setup_id
-    )
+        hand, side or None, count, ext if ext in VIDEO_EXTENSIONS else ".mp4", setup_id,
+        blur_video=blur_video == "1",
+    )  # fmt: skip
 
 
 async def stream_to_disk(
@@ -200,6 +212,8 @@ def create_recording(
         if find_duplicate(session, sha256=stored.sha256) is not None:
             raise _already_uploaded(session, stored.sha256)
         media = probe_upload(stored, settings=settings)
+        if meta.blur_video:  # done by the job once the analysis succeeded (face_privacy)
+            media[BLUR_VIDEO] = True
         rec = Recording(
             visit_id=visit.id if visit else None,
             healthy_subject_id=healthy_subject.id if healthy_subject else None,
@@ -353,7 +367,9 @@ def purge_recording(
     if video:
         shared = select(func.count(Recording.id)).where(Recording.video_path == video)
         if not session.scalar(shared.execution_options(**{INCLUDE_DELETED: True})):
-            storage.media_path(video, settings).unlink(missing_ok=True)
+            path = storage.media_path(video, settings)
+            path.unlink(missing_ok=True)
+            sidecar_path(path).unlink(missing_ok=True)  # the phone's gravity samples
     artifacts.remove_analysis(storage.analysis_dir(rid, settings))
 
 

@@ -6,22 +6,28 @@ Each view takes the caller's session, gathers rows and cached artifact files
 
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from sqlalchemy import select
-from sqlalchemy.orm import Session, selectinload
+from sqlalchemy.orm import Session
 
-from app import figures
+from app import figures, score_meaning
 from app.config import Settings
-from app.models import Patient, Recording, ReferenceSet, RefStatus, Score, Status, Visit
+from app.models import Recording, ReferenceSet, RefStatus, Score, Status
+from app.score_meaning import HealthyRange
 from app.services import artifact_cache as cache
-from app.services.calibration import calibration_view
+from app.services.calibration_view import calibration_view
+from app.services.movement import movement_view
+from app.services.people import people_view
 from app.services.progress import is_stale
+from app.services.reference_cache import load_reference
+from app.services.scores import rescoring_against
+from worker.pipeline.errors import InvalidReferenceError
 
-REPORT_UMAP_POINTS = 300  # per recording: a report overlays many recordings
-REPORT_ANGLE_FRAMES = 400  # per recording, for the distributions
+OVERLAYS_SHOWN = 6  # overlay previews on the page, spread over the recording
 
 
 def active_reference(session: Session) -> ReferenceSet | None:
@@ -40,6 +46,7 @@ def umap_figure(
     reference: ReferenceSet | None,
     points: list[figures.Points],
     per_trace: int = figures.MAX_POINTS,
+    colours: list[str | None] | None = None,
 ) -> dict[str, Any] | None:
     """Frames (label, side, coords) over the healthy UMAP of ``reference``."""
     return figures.umap_overlay(
@@ -47,7 +54,58 @@ def umap_figure(
         points,
         version=reference.version if reference else "?",
         per_trace=per_trace,
+        colours=colours,
     )
+
+
+def spread(items: list[str], n: int) -> list[str]:
+    """At most ``n`` of ``items``, evenly spaced from first to last (previews over the whole
+    recording, not its first seconds)."""
+    if len(items) <= n:
+        return items
+    return [items[round(i * (len(items) - 1) / (n - 1))] for i in range(n)]
+
+
+@lru_cache(maxsize=8)
+def _range_of(path: str, _mtime: float) -> HealthyRange | None:
+    try:
+        model = load_reference(path)
+    except (OSError, ValueError, InvalidReferenceError):
+        return None
+    scores = np.asarray(model.healthy_scores, dtype=float).ravel()
+    subjects = [m.subject_id for m in model.members]
+    if len(subjects) != len(scores):  # an older file: every recording its own subject
+        subjects = [str(i) for i in range(len(scores))]
+    return score_meaning.healthy_range(scores, subjects)
+
+
+def healthy_range(ref: ReferenceSet | None) -> HealthyRange | None:
+    """The healthy band and noise threshold of a built reference, or None."""
+    p = cache.stored(ref.artifact_path) if ref is not None else None
+    if p is None:
+        return None
+    try:
+        mtime = p.stat().st_mtime
+    except OSError:
+        return None
+    return _range_of(str(p), mtime)
+
+
+def _healthy_words(warning: str) -> str:
+    """A pipeline warning worded for a healthy subject's recording (it says "patient")."""
+    return warning.replace("The patient's", "The subject's").replace("patient's", "subject's")
+
+
+def score_words(score: Score | None) -> dict[str, Any]:
+    """The score card's plain words: the sentence, the healthy band, D and B defined."""
+    band = healthy_range(score.reference_set) if score is not None else None
+    ratio = score.ratio if score is not None else None
+    return {
+        "band": band,
+        "score_sentence": score_meaning.sentence(ratio, band) if ratio is not None else "",
+        "d_words": score_meaning.D_WORDS,
+        "b_words": score_meaning.B_WORDS,
+    }
 
 
 def recording_context(
@@ -57,8 +115,10 @@ def recording_context(
     done = recording.status == Status.done.value
     folder = cache.stored(recording.artifact_dir)
     summary = cache.summary(folder) if done else None
+    if summary and recording.healthy_subject_id is not None:  # a healthy subject, no patient
+        summary = {**summary, "warnings": [_healthy_words(w) for w in summary.get("warnings", [])]}
     score = latest_score(recording)
-    overlays = [Path(o).name for o in (summary or {}).get("overlays", [])][:6]
+    overlays = spread([Path(o).name for o in (summary or {}).get("overlays", [])], OVERLAYS_SHOWN)
     umap_fig = None
     if score is not None and done:
         coords = cache.npz_array(cache.stored(score.umap_path), "umap")
@@ -79,78 +139,12 @@ def recording_context(
         "overlays": overlays,
         "angles_fig": angles_fig,
         "umap_fig": umap_fig,
+        **score_words(score),
         "synthetic": recording.synthetic or bool((summary or {}).get("synthetic")),
         "cal": calibration_view(recording=recording, settings=settings),
-    }
-
-
-def _patient_visits(session: Session, patient: Patient) -> list[Visit]:
-    q = (
-        select(Visit)
-        .where(Visit.patient_id == patient.id)
-        .order_by(Visit.date)
-        .options(
-            selectinload(Visit.recordings)
-            .selectinload(Recording.scores)
-            .selectinload(Score.reference_set)
-        )
-    )
-    return list(session.scalars(q))
-
-
-def _valid_angles(rec: Recording) -> np.ndarray | None:
-    """A thinned sample (n, 18) of an analysed recording's valid frames, for distributions."""
-    if rec.status != Status.done.value:
-        return None
-    table = cache.angle_table(cache.stored(rec.artifact_dir))
-    if table is None:
-        return None
-    valid = table.values[table.valid]
-    return valid[figures.thin(len(valid), REPORT_ANGLE_FRAMES)]
-
-
-def patient_report(session: Session, *, patient: Patient) -> dict[str, Any]:
-    """Scores and block counts per side over visits, UMAP overlay, angle distributions."""
-    visits = _patient_visits(session, patient)
-    ref = active_reference(session)
-    scores: dict[str, tuple[list[str], list[float]]] = {}
-    blocks: dict[str, tuple[list[str], list[int]]] = {}
-    umap_points: list[figures.Points] = []
-    dist: dict[str, list[np.ndarray]] = {}
-    versions: set[str] = set()
-    table = []
-    for v in visits:
-        day = v.date.isoformat()
-        for rec in v.recordings:
-            side = rec.side or rec.hand
-            score = latest_score(rec)
-            # both figures list every side, even one with no points in that figure
-            s_dates, s_values = scores.setdefault(side, ([], []))
-            b_dates, b_values = blocks.setdefault(side, ([], []))
-            if score is not None and score.ratio is not None:
-                s_dates.append(day)
-                s_values.append(round(score.ratio, 3))
-                versions.add(score.reference_version)
-            if rec.block_count is not None:
-                b_dates.append(day)
-                b_values.append(rec.block_count)
-            if score is not None and score.umap_path:
-                coords = cache.npz_array(cache.stored(score.umap_path), "umap")
-                umap_points.append((f"{day} {side}", side, coords))
-            valid = _valid_angles(rec)
-            if valid is not None:
-                dist.setdefault(side, []).append(valid)
-            table.append({"visit": v, "rec": rec, "score": score})
-    span = [visits[0].date.isoformat(), visits[-1].date.isoformat()] if visits else []
-    return {
-        "visits": visits,
-        "table": table,
-        "reference": ref,
-        "versions": sorted(versions),
-        "score_fig": figures.scores_over_visits(scores, span),
-        "block_fig": figures.blocks_over_visits(blocks),
-        "umap_fig": umap_figure(ref, umap_points, per_trace=REPORT_UMAP_POINTS),
-        "dist_fig": figures.angle_distributions(dist, cache.healthy_angles(ref)),
+        "rescoring": rescoring_against(session, recording=recording),
+        "movement": movement_view(folder, recording=recording, summary=summary),
+        "people": people_view(recording, summary),
     }
 
 

@@ -1,4 +1,4 @@
-"""movement cycles and phases (issue 13)
+"""movement cycles and phases (issue 13): per-phase scores on each score
 
 Revision ID: 0011
 Revises: 0010
@@ -9,6 +9,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import sqlalchemy as sa
+from alembic import op
+
 revision: str = "0011"
 down_revision: str | None = "0010"
 branch_labels: str | Sequence[str] | None = None
@@ -16,8 +19,12 @@ depends_on: str | Sequence[str] | None = None
 
 
 def upgrade() -> None:
-    pass  # placeholder, pre-chained so parallel work cannot make two heads
+    # {"phases": {phase: {...}}, "reason": ...}; NULL = scored before per-phase scores existed
+    op.add_column("scores", sa.Column("phases", sa.JSON(), nullable=True))
 
 
 def downgrade() -> None:
-    pass
+    # SQLite drops a column by rebuilding the table; no table refers to scores, and scores
+    # itself never had AUTOINCREMENT (migration 0005 leaves it out), so a plain rebuild is right.
+    with op.batch_alter_table("scores") as batch:
+        batch.drop_column("phases")

@@ -80,3 +80,44 @@ def test_hand_crop_is_around_the_tested_wrist_and_clipped() -> None:
     vis = VIS.copy()
     vis[BODY_INDEX["left_wrist"]] = 0.0
     assert hand_crop_box(body, vis, "left", 200.0, (1920, 1080)) is None
+
+
+def test_the_hand_continuing_the_forearm_wins_over_a_nearer_gripping_hand() -> None:
+    """Issue 10: a therapist grips the patient's wrist from above; their hand lies nearer the
+    pose wrist than the patient's own hand, but points along the therapist's forearm."""
+    body = body_at(960)
+    wrist = body[BODY_INDEX["right_wrist"]]
+    forearm = wrist - body[BODY_INDEX["right_elbow"]]  # pointing down and a little inwards
+    u = forearm / np.linalg.norm(forearm)
+    patient_wrist = wrist + 45 * u
+    patient_mcp = patient_wrist + 60 * u  # the palm goes on from the forearm
+    grip_wrist = wrist + np.array([5.0, -28.0])  # above the wrist, nearer it
+    grip_mcp = grip_wrist + np.array([70.0, 5.0])  # pointing across the forearm
+    wrists = np.array([grip_wrist, patient_wrist])
+    mcps = np.array([grip_mcp, patient_mcp])
+    assert pick_tested_hand(wrists, body, VIS, "right", 200.0) == 0  # nearest: the therapist's
+    assert pick_tested_hand(wrists, body, VIS, "right", 200.0, hand_mcps=mcps) == 1
+
+
+def test_a_hand_further_along_the_forearm_is_accepted_pointing_on() -> None:
+    # A pose wrist stuck on a brace lags behind: the hand 0.9 shoulder widths further on.
+    body = body_at(960)
+    wrist = body[BODY_INDEX["left_wrist"]]
+    u = wrist - body[BODY_INDEX["left_elbow"]]
+    u = u / np.linalg.norm(u)
+    far = np.array([wrist + 180 * u])
+    assert pick_tested_hand(far, body, VIS, "left", 200.0) is None
+    assert pick_tested_hand(far, body, VIS, "left", 200.0, hand_mcps=far + 50 * u) == 0
+    # The same spot pointing back towards the elbow is not a continuation.
+    assert pick_tested_hand(far, body, VIS, "left", 200.0, hand_mcps=far - 50 * u) is None
+
+
+def test_reacquire_box_lies_beyond_the_wrist() -> None:
+    from worker.pipeline.pose.selection import reacquire_box
+
+    wrist, elbow = np.array([500.0, 500.0]), np.array([500.0, 300.0])
+    box = reacquire_box(wrist, elbow, np.array([[495.0, 560.0], [510.0, 565.0]]), (1920, 1080))
+    assert box is not None
+    x0, y0, x1, y1 = box
+    assert y0 < 500 < (y0 + y1) / 2 < y1 and x0 < 500 < x1
+    assert reacquire_box(wrist, np.array([np.nan, np.nan]), None, (1920, 1080)) is None

@@ -33,7 +33,7 @@ def test_nobody_in_view_fails_with_reason_and_nothing_half_written(
 @pytest.mark.slow
 @pytest.mark.media
 def test_real_clip_analysed_then_idempotent(
-    db: Any, stored_recording: Any, person_clip: Path, active_reference: Any, monkeypatch: Any
+    db: Any, stored_recording: Any, person_clip: Path, stand_in_reference: Any, monkeypatch: Any
 ) -> None:
     rec = stored_recording(person_clip)
     seen: list[str] = []
@@ -57,7 +57,7 @@ def test_real_clip_analysed_then_idempotent(
     assert rec.calibration.confidence == stored["confidence"]
     assert (folder / "angles.csv").read_text().startswith("time_s,valid")
     assert (folder / "calibration_frame.jpg").is_file()
-    assert [s.reference_version for s in rec.scores] == ["R-SYN-TEST"]
+    assert [s.reference_set_id for s in rec.scores] == [stand_in_reference.id]
     assert jobs.run_analysis(rec.id) == "done"  # a done recording is left alone
     db.expire_all()
     assert db.get(Recording, rec.id).attempts == 1

@@ -19,7 +19,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from worker.pipeline import decode, video
+from worker.pipeline import decode, people, video
 from worker.pipeline.camera import LOW_CONFIDENCE, Calibration
 from worker.pipeline.errors import NoPersonError, PoseError, VideoTooShortError
 from worker.pipeline.kinematics import Angles, KinematicsParams, compute_angles
@@ -31,6 +31,8 @@ from worker.pipeline.pose.base import (
     PoseSequence,
     create_estimator,
 )
+from worker.pipeline.pose.follow import PatientView, find_people, patient_view, people_warnings
+from worker.pipeline.pose.selection import bridge_hand_gaps
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +56,12 @@ class AnalysisParams:
         model_max_side: frames are shrunk to this long side (px) before the models, which
             resize to 256 px (Pose) and 224 px crops (Hands) internally anyway; keypoints are
             reported in the recording's own pixels. ``None`` = full size.
+        people: find everyone on ``people_samples`` sampled frames, choose the patient and feed
+            the models the patient only (``worker.pipeline.people``, ``pose.follow``).
+        person: the user's choice of patient, an index into people.json's people.
+        person_at: the user's choice as a point (x, y) in recording px.
+        max_hand_gap_frames: hand gaps up to this many frames are interpolated (marked in the
+            notes, never valid).
     """
 
     video: video.VideoParams = field(default_factory=video.VideoParams)
@@ -62,6 +70,11 @@ class AnalysisParams:
     backend_options: tuple[tuple[str, Any], ...] = ()
     workers: int = 0
     model_max_side: int | None = 1280
+    people: bool = True
+    people_samples: int = 6
+    person: int | None = None
+    person_at: tuple[float, float] | None = None
+    max_hand_gap_frames: int = 3
 
 
 @dataclass(frozen=True)
@@ -77,6 +90,7 @@ class Analysis:
     warnings: list[str]
     backend_version: str
     decoding: decode.DecodeReport | None = None
+    people: people.PeopleResult | None = None
 
 
 # Models are slow to create: one estimator per (backend, options) per process, reused.
@@ -150,12 +164,15 @@ def estimate_poses(
     params: AnalysisParams,
     progress: Progress | None = None,
     report: decode.DecodeReport | None = None,
+    view: PatientView | None = None,
 ) -> tuple[PoseSequence, list[tuple[int, np.ndarray]], str]:
     """Run the pose backend over every resampled frame, in time order.
 
     Decoding runs one thread ahead of the models; the MediaPipe backend runs Pose and Hands in
     two threads. Frames are never all in memory: only a few preview copies are kept.
     ``report`` is filled with what decoding found (damaged packets, where the frames end).
+    With a ``view``, the models see the patient's crop only, and a frame whose skeleton is not
+    the patient's is emptied with the reason (``pose.follow``).
 
     Returns:
         (poses, preview frames [(index, rgb (h, w, 3) uint8 at ≤720 px)], backend version).
@@ -170,10 +187,14 @@ def estimate_poses(
         path, info, params.video, max_side=params.model_max_side, report=report
     )
     for frame in prefetch(frames) if params.workers != 1 else frames:
-        pf = est.estimate(frame.rgb, hand)
-        if frame.scale != 1.0:  # image keypoints back into the recording's pixels
-            pf = replace(pf, body_image=pf.body_image / frame.scale,
-                         hand_image=pf.hand_image / frame.scale)  # fmt: skip
+        rgb, offset = view.prepare(frame.rgb, frame.scale) if view else (frame.rgb, 0.0)
+        pf = est.estimate(rgb, hand)
+        if frame.scale != 1.0 or view:  # image keypoints back into the recording's pixels
+            pf = replace(pf, body_image=(pf.body_image + offset) / frame.scale,
+                         hand_image=(pf.hand_image + offset) / frame.scale)  # fmt: skip
+        wrong = view.check(pf.body_image, frame.time_s) if view else ""
+        if wrong:
+            pf = PoseFrame.empty(wrong)
         out.append((frame.time_s, pf))
         if frame.index % preview_every == preview_every // 2:
             previews.append((frame.index, _preview_copy(frame.rgb)))
@@ -182,7 +203,7 @@ def estimate_poses(
     if progress:
         progress("pose", 1.0)
     seq = PoseSequence.stack(out, hand, params.backend, (info.width, info.height))
-    return seq, previews, str(est.version)
+    return bridge_hand_gaps(seq, params.max_hand_gap_frames), previews, str(est.version)
 
 
 def analyze(
@@ -213,7 +234,14 @@ def analyze(
         progress("video", 0.0)
     info = info or video.probe(path, params.video)
     decoding = decode.DecodeReport()
-    pose, previews, version = estimate_poses(path, info, hand, params, progress, decoding)
+    found = None
+    if params.people:
+        found = find_people(
+            path, info, params.video, params.model_max_side, params.people_samples,
+            calibration, params.person, params.person_at,
+        )  # fmt: skip
+    view = patient_view(found, (info.width, info.height)) if found else None
+    pose, previews, version = estimate_poses(path, info, hand, params, progress, decoding, view)
     damage = decode.integrity_warnings(info, decoding)
     if len(pose) == 0:
         raise PoseError("No frames could be analysed in this video.")
@@ -246,9 +274,10 @@ def analyze(
         angles=angles,
         calibration=calibration,
         previews=sorted(previews, key=lambda p: p[0]),
-        warnings=damage + collect_warnings(pose, angles, calibration),
+        warnings=damage + collect_warnings(pose, angles, calibration, found),
         backend_version=version,
         decoding=decoding,
+        people=found,
     )
 
 
@@ -258,13 +287,23 @@ LOW_CONFIDENCE_WARNING = "Low-confidence calibration"
 
 def calibration_warning(angles: Angles, calibration: Calibration) -> str | None:
     """The warning about the calibration applied, if any (starts with one of the prefixes
-    UNCALIBRATED / LOW_CONFIDENCE_WARNING, so it can be replaced after a re-calibration)."""
+    UNCALIBRATED / LOW_CONFIDENCE_WARNING, so it can be replaced after a re-calibration).
+
+    Uncalibrated: says why (the untrusted estimate's reason, or why calibration failed) and the
+    ways to fix it.
+    """
     if not angles.calibrated:
+        why = str(calibration.details.get("reason") or "").removeprefix("Not applied: ")
+        because = f" {why[0].upper()}{why[1:]}" if why else ""
+        if because and not because.endswith("."):
+            because += "."
         return (
             f"{UNCALIBRATED} camera pitch unknown, so the trunk angle is relative to the camera, "
-            "not to gravity. Calibrate by hand on the box corners."
+            f"not to gravity.{because} To calibrate: lay the printed marker flat on the table, "
+            "click the box's four top-rim corners on the calibration frame, or use a saved "
+            "camera setup (or record on the phone's capture page)."
         )
-    if calibration.confidence < LOW_CONFIDENCE:
+    if not calibration.trusted and calibration.confidence < LOW_CONFIDENCE:
         return (
             f"{LOW_CONFIDENCE_WARNING} ({calibration.method}, {calibration.confidence:.2f}); "
             "check the box outline or calibrate by hand."
@@ -272,12 +311,19 @@ def calibration_warning(angles: Angles, calibration: Calibration) -> str | None:
     return None
 
 
-def collect_warnings(pose: PoseSequence, angles: Angles, calibration: Calibration) -> list[str]:
+def collect_warnings(
+    pose: PoseSequence,
+    angles: Angles,
+    calibration: Calibration,
+    found: people.PeopleResult | None = None,
+) -> list[str]:
     """Plain-language warnings a therapist should see next to the result."""
     warnings: list[str] = []
     cal_warning = calibration_warning(angles, calibration)
     if cal_warning:
         warnings.append(cal_warning)
+    if found is not None:  # who was measured (issue 10)
+        warnings += people_warnings(found, pose)
     frac = float(angles.valid.mean()) if len(angles.valid) else 0.0
     if frac < 0.5:
         warnings.append(

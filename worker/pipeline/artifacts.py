@@ -6,9 +6,11 @@ summary.json    media facts, backend + versions, calibration, frame counts, per-
                 median and range, warnings, what decoding found (damaged ranges, where the
                 frames end); "synthetic": true for generated data. Strict JSON: a value that
                 is not a finite number is null, never NaN or Infinity
-overlays/       a few PNG frames with skeleton and hand drawn; angles.png, the time series
+overlays/       a few PNG frames with skeleton and hand drawn, faces blurred (summary.json:
+                faces_blurred, faces.regions); angles.png, the time series
+movement.json   transfer cycles, phases, block count, smoothness (``worker.pipeline.movement``)
 calibration_frame.jpg   the frame the calibration used, at the recording's own size (clicked
-                box corners are in its pixels)
+                box corners are in its pixels), faces blurred
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import math
 import os
 import shutil
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -26,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from worker.pipeline.camera import Calibration
+from worker.pipeline.faces import Box, FaceBlurParams, blur_faces, faces_summary
 from worker.pipeline.kinematics import ANGLE_NAMES, Angles, KinematicsParams
 from worker.pipeline.pose.base import BODY_JOINTS, HAND_JOINTS, PoseSequence
 
@@ -148,20 +152,27 @@ def read_summary(folder: str | Path) -> dict[str, Any]:
 
 
 def write_analysis(
-    result: Analysis, out_dir: str | Path, extra: dict[str, Any] | None = None
+    result: Analysis,
+    out_dir: str | Path,
+    extra: dict[str, Any] | None = None,
+    faces_params: FaceBlurParams | None = None,
 ) -> Path:
     """Write an ``analysis.Analysis`` as an analysis folder; returns the folder.
 
-    ``extra`` is merged into summary.json (e.g. {"synthetic": true}).
+    ``extra`` is merged into summary.json (e.g. {"synthetic": true}); ``faces_params`` sets how
+    faces are blurred in the pictures (default: on).
     """
-    from worker.pipeline import render
+    from worker.pipeline import movement, render
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     angles: Angles = result.angles
     write_angles_csv(out / ANGLES_CSV, angles)
     write_keypoints(out / KEYPOINTS_NPZ, result.pose, angles)
-    overlays = render.save_overlays(out / "overlays", result.previews, result.pose, angles.valid)
+    written = render.write_overlays(
+        out / "overlays", result.previews, result.pose, angles.valid, faces_params=faces_params
+    )
+    overlays = [name for name, _ in written]
     render.plot_angles(out / "angles.png", angles)
     summary: dict[str, Any] = {
         "synthetic": False,
@@ -172,24 +183,44 @@ def write_analysis(
         "calibration": _calibration_block(result.calibration, angles),
         "frames": _frames_block(angles),
         "angles": angle_stats(angles),
+        "filtering": _filtering_block(angles),
         "overlays": [f"overlays/{n}" for n in overlays],
+        **faces_summary(faces_params, {f"overlays/{n}": k for n, k in written}),
         "warnings": list(result.warnings),
         "decoding": result.decoding.as_dict() if result.decoding else None,
         **(extra or {}),
     }
     write_summary(out / SUMMARY_JSON, summary)
+    movement.write_safely(out, result.pose, angles, result.calibration.details)
     return out
 
 
 def _calibration_block(cal: Calibration, angles: Angles) -> dict[str, Any]:
+    """summary.json's calibration: what was applied, plus ``trusted``, ``applied`` and a
+    plain-language ``reason`` (CONTRACT: reference builds and the pages read these three)."""
+    applied = bool(angles.calibrated)
+    reason = cal.details.get("reason") or (
+        f"Applied: {cal.method} calibration." if applied else "Not applied: no calibration."
+    )
     return {
         "pitch_deg": cal.pitch_deg,
         "roll_deg": cal.roll_deg,
         "method": cal.method,
         "confidence": cal.confidence,
-        "calibrated": angles.calibrated,
+        "calibrated": applied,
         **cal.details,
+        "trusted": bool(cal.trusted),
+        "applied": applied,
+        "reason": reason,
     }
+
+
+def _filtering_block(angles: Angles) -> dict[str, Any]:
+    """summary.json "filtering": the filter settings (``filtering.FilterParams``), "noise_deg"
+    {angle: degrees} (robust SD of raw − filtered on valid frames), "doubtful_frames" (a
+    finger's 3D contradicted the 2D) and "not_measured_frames" (interpolated by the pose stage).
+    """
+    return dict(angles.filtering)
 
 
 def _frames_block(angles: Angles) -> dict[str, Any]:
@@ -225,14 +256,28 @@ def remove_analysis(out: str | Path) -> None:
         shutil.rmtree(folder, ignore_errors=True)
 
 
-def write_calibration_frame(rgb: np.ndarray, folder: str | Path) -> Path:
-    """Save the calibration frame (H, W, 3) RGB uint8 as a JPEG at its own size."""
+def write_calibration_frame(
+    rgb: np.ndarray,
+    folder: str | Path,
+    faces_params: FaceBlurParams | None = None,
+    extra_regions: Sequence[Box] = (),
+) -> Path:
+    """Save the calibration frame (H, W, 3) RGB uint8 as a JPEG at its own size, faces blurred
+    (``faces.blur_faces``; ``extra_regions`` e.g. the patient's ``faces.head_box``, in its
+    pixels). When the folder has a summary.json, its ``faces.regions`` gets this image's count.
+    """
     import cv2
 
+    rgb, regions = blur_faces(rgb, extra_regions, faces_params)
     out = Path(folder) / CALIBRATION_FRAME
     tmp = out.with_suffix(".tmp.jpg")
     cv2.imwrite(str(tmp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90])
     os.replace(tmp, out)
+    if (out.parent / SUMMARY_JSON).is_file() and (faces_params or FaceBlurParams()).enabled:
+        summary = read_summary(out.parent)
+        summary.pop("schema", None)
+        summary.setdefault("faces", {}).setdefault("regions", {})[CALIBRATION_FRAME] = len(regions)
+        write_summary(out.parent / SUMMARY_JSON, summary)
     return out
 
 
@@ -268,15 +313,19 @@ def recalibrate(
 
     Args:
         folder: an analysis folder written by ``write_analysis``.
-        calibration: the new calibration (e.g. from clicked box corners).
+        calibration: the new calibration (e.g. from clicked box corners); applied only when
+            trusted (``camera.applies``), else the recording becomes uncalibrated.
         params: tracking thresholds; defaults when None.
     """
     from worker.pipeline import render
     from worker.pipeline.analysis import LOW_CONFIDENCE_WARNING, UNCALIBRATED, calibration_warning
+    from worker.pipeline.camera import applies, withheld
     from worker.pipeline.kinematics import compute_angles
 
     folder = Path(folder)
     pose = read_pose(folder)
+    if not applies(calibration):
+        calibration = withheld(calibration)  # an untrusted estimate is never applied
     angles = compute_angles(pose, calibration.pitch_deg, calibration.roll_deg, params)
     write_angles_csv(folder / ANGLES_CSV, angles)
     write_keypoints(folder / KEYPOINTS_NPZ, pose, angles)

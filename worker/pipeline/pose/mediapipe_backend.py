@@ -14,18 +14,23 @@ from typing import Any
 import numpy as np
 
 from worker.pipeline.errors import BackendUnavailableError
-from worker.pipeline.pose.base import J_BODY, J_HAND, Hand, PoseFrame, register
+from worker.pipeline.pose.base import BODY_INDEX, J_BODY, J_HAND, Hand, PoseFrame, register
 from worker.pipeline.pose.selection import (
     PatientTrack,
     SelectionParams,
     hand_crop_box,
     pick_tested_hand,
+    reacquire_box,
+    square_around,
 )
 
 log = logging.getLogger(__name__)
 
-# MediaPipe Pose landmark numbers of BODY_JOINTS.
+# MediaPipe Pose landmark numbers of BODY_JOINTS, and of each hand's pinky/index/thumb points.
 _MP_BODY = (11, 12, 13, 14, 15, 16, 23, 24)
+_MP_KNUCKLES = {"left": (17, 19, 21), "right": (18, 20, 22)}
+# After this many frames without the hand, its search square grows (``widen_lost``).
+_LOST_FRAMES = 3
 
 
 class MediaPipePoseEstimator:
@@ -33,10 +38,16 @@ class MediaPipePoseEstimator:
 
     Args:
         crop_hand: look for the tested hand only in a square around the tested wrist of the
-            previous frame's pose (``selection.hand_crop_box``), tracking one hand. Palm
-            detection, the costly part, then runs only when that hand is lost, and another
-            person's hand cannot be picked up. When off, the whole frame is searched.
-        max_num_hands: hands tracked at once on the whole frame (when not cropping).
+            previous frame's pose (``selection.hand_crop_box``), tracking up to two hands there
+            (the patient's and a therapist's touching it); the one continuing the patient's
+            forearm is taken. When off, the whole frame is searched.
+        reacquire: when no acceptable hand was found, look again at once in a tight square
+            derived from this frame's wrist, elbow and the pose's knuckle points, with palm
+            detection forced (as Holistic derives its hand region from the pose); the search
+            square also grows ``widen_lost`` times while the hand stays lost.
+        follow_hand: centre the next frame's search square on the hand found (a pose wrist
+            stuck on a brace lags behind the hand); else on the pose wrist.
+        max_num_hands: hands tracked at once (in the square or on the whole frame).
         min_detection_confidence, min_tracking_confidence: MediaPipe's thresholds.
         selection: patient and hand-assignment thresholds.
         concurrent: run Hands in a second thread while Pose runs (MediaPipe releases the GIL,
@@ -48,6 +59,9 @@ class MediaPipePoseEstimator:
     def __init__(
         self,
         crop_hand: bool = True,
+        reacquire: bool = True,
+        widen_lost: float = 1.6,
+        follow_hand: bool = True,
         max_num_hands: int = 2,
         min_detection_confidence: float = 0.5,
         min_tracking_confidence: float = 0.5,
@@ -67,8 +81,13 @@ class MediaPipePoseEstimator:
             min_tracking_confidence=min_tracking_confidence,
         )
         self._crop_hand = crop_hand
-        self._max_num_hands = 1 if crop_hand else max_num_hands
+        self._reacquire = reacquire
+        self._widen_lost = widen_lost
+        self._follow_hand = follow_hand
+        self._max_num_hands = max_num_hands
         self._crop: tuple[int, int, int, int] | None = None
+        self._lost = 0
+        self._still_hands = None
         self._selection = selection or SelectionParams()
         self._pose = None
         self._hands = None
@@ -88,14 +107,19 @@ class MediaPipePoseEstimator:
             max_num_hands=self._max_num_hands,
             **self._options,
         )
+        if self._reacquire:
+            self._still_hands = solutions.hands.Hands(
+                static_image_mode=True, model_complexity=1, max_num_hands=2, **self._options
+            )
         self._track = None
         self._crop = None
+        self._lost = 0
 
     def close(self) -> None:
-        for model in (self._pose, self._hands):
+        for model in (self._pose, self._hands, self._still_hands):
             if model is not None:
                 model.close()
-        self._pose = self._hands = None
+        self._pose = self._hands = self._still_hands = None
 
     def __del__(self) -> None:
         if getattr(self, "_pool", None) is not None:
@@ -128,39 +152,78 @@ class MediaPipePoseEstimator:
         vis = np.array([lm[i].visibility for i in _MP_BODY])
         if not self._track.accept(body_image, vis):
             return PoseFrame.empty("another person in view (not the patient)")
-        if self._crop_hand:
-            width_px = self._track.width_px or 1.0
-            self._crop = hand_crop_box(body_image, vis, hand, width_px, (w, h), self._selection)
-
-        hand_world = np.full((J_HAND, 3), np.nan)
-        hand_image = np.full((J_HAND, 2), np.nan)
-        score, note = 0.0, ""
-        detected = hands.multi_hand_landmarks or []
-        cw, ch = x1 - x0, y1 - y0
-
-        def px(p: Any) -> tuple[float, float]:  # crop-normalised -> frame pixels
-            return (x0 + p.x * cw, y0 + p.y * ch)
-
-        if detected:
-            wrists = np.array([px(d.landmark[0]) for d in detected])
-            idx = pick_tested_hand(
-                wrists, body_image, vis, hand, self._track.width_px or 1.0, self._selection
+        width_px = self._track.width_px or 1.0
+        found = self._tested_hand(hands, (x0, y0, x1 - x0, y1 - y0), body_image, vis, hand)
+        if found is None and self._reacquire:
+            found = self._reacquire_hand(rgb, lm, body_image, vis, hand)
+        self._lost = 0 if found is not None else self._lost + 1
+        if self._crop_hand and found is not None and self._follow_hand:
+            # Follow the hand itself while it is found (a pose wrist can lag behind it).
+            self._crop = square_around(found[0].mean(axis=0), self._selection.hand_crop * width_px,
+                                       (w, h))  # fmt: skip
+        elif self._crop_hand:
+            widen = self._widen_lost if self._lost >= _LOST_FRAMES else 1.0
+            self._crop = hand_crop_box(
+                body_image, vis, hand, width_px, (w, h), self._selection, widen
             )
-            if idx is None:
-                note = f"{hand} hand not found near the {hand} wrist"
-            else:
-                d = detected[idx]
-                hand_image = np.array([px(p) for p in d.landmark])
-                hw = hands.multi_hand_world_landmarks[idx].landmark
-                local = np.array([(p.x, p.y, p.z) for p in hw])
-                # One frame of reference: the hand's wrist onto the body's wrist.
-                wrist = body_world[4 if hand == "left" else 5]
-                hand_world = local - local[0] + wrist
-                score = float(hands.multi_handedness[idx].classification[0].score)
-        else:
-            note = "no hand detected"
-        assert body_world.shape == (J_BODY, 3)
-        return PoseFrame(body_world, body_image, vis, hand_world, hand_image, score, note)
+        if found is None:
+            note = "no hand detected" if not hands.multi_hand_landmarks else (
+                f"{hand} hand not found near the {hand} wrist")  # fmt: skip
+            empty = PoseFrame.empty(note)
+            return PoseFrame(body_world, body_image, vis, empty.hand_world, empty.hand_image,
+                             0.0, note)  # fmt: skip
+        hand_image, local, score = found
+        # One frame of reference: the hand's wrist onto the body's wrist.
+        wrist = body_world[4 if hand == "left" else 5]
+        hand_world = local - local[0] + wrist
+        assert body_world.shape == (J_BODY, 3) and hand_world.shape == (J_HAND, 3)
+        return PoseFrame(body_world, body_image, vis, hand_world, hand_image, score, "")
+
+    def _tested_hand(
+        self,
+        hands: Any,
+        crop: tuple[int, int, int, int],
+        body_image: np.ndarray,
+        vis: np.ndarray,
+        hand: Hand,
+    ) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """The tested hand among a Hands result on ``crop`` (x0, y0, width, height) px:
+        (image (21, 2) px, hand-local world (21, 3) m, score), or None."""
+        detected = hands.multi_hand_landmarks or []
+        if not detected:
+            return None
+        x0, y0, cw, ch = crop
+        image = [np.array([(x0 + p.x * cw, y0 + p.y * ch) for p in d.landmark]) for d in detected]
+        assert self._track is not None
+        idx = pick_tested_hand(
+            np.array([im[0] for im in image]), body_image, vis, hand,
+            self._track.width_px or 1.0, self._selection,
+            hand_mcps=np.array([im[9] for im in image]),
+        )  # fmt: skip
+        if idx is None:
+            return None
+        hw = hands.multi_hand_world_landmarks[idx].landmark
+        local = np.array([(p.x, p.y, p.z) for p in hw])
+        score = float(hands.multi_handedness[idx].classification[0].score)
+        return image[idx], local, score
+
+    def _reacquire_hand(
+        self, rgb: np.ndarray, lm: Any, body_image: np.ndarray, vis: np.ndarray, hand: Hand
+    ) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """Palm detection forced on a tight square from this frame's pose (see ``reacquire``)."""
+        h, w = rgb.shape[:2]
+        if vis[BODY_INDEX[f"{hand}_wrist"]] < self._selection.min_visibility * 0.6:
+            return None
+        knuckles = np.array([(lm[i].x * w, lm[i].y * h) for i in _MP_KNUCKLES[hand]])
+        box = reacquire_box(
+            body_image[BODY_INDEX[f"{hand}_wrist"]], body_image[BODY_INDEX[f"{hand}_elbow"]],
+            knuckles, (w, h),
+        )  # fmt: skip
+        if box is None or self._still_hands is None:
+            return None
+        x0, y0, x1, y1 = box
+        result = self._still_hands.process(np.ascontiguousarray(rgb[y0:y1, x0:x1]))
+        return self._tested_hand(result, (x0, y0, x1 - x0, y1 - y0), body_image, vis, hand)
 
 
 @register("mediapipe")

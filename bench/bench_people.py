@@ -1,0 +1,174 @@
+"""Issue 10 numbers: the patient followed beside a second real person, and hands through
+occlusion, before/after, on the tuned clips and on held-out clips no tuning saw.
+
+Clips are built from ../shared/media (see tests/pipeline/people_clips.py); the known answers are
+the patient analysed alone, pasted the same way. Prints tables; asserts nothing.
+
+    .venv/bin/python bench/bench_people.py
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("GLOG_minloglevel", "2")
+
+from tests.pipeline import people_clips as pc  # noqa: E402
+from worker.pipeline import analysis, video  # noqa: E402
+from worker.pipeline.pose.base import BODY_INDEX  # noqa: E402
+
+MEDIA = ROOT.parent / "shared" / "media"
+FPS = 15.0
+VIDEO = video.VideoParams(fps=FPS, min_duration_s=1.0)
+AFTER = analysis.AnalysisParams(video=VIDEO)
+BEFORE = analysis.AnalysisParams(
+    video=VIDEO, people=False, max_hand_gap_frames=0,
+    backend_options=(("follow_hand", False), ("max_num_hands", 1), ("reacquire", False),
+                     ("widen_lost", 1.0)),
+)  # fmt: skip
+# name: (patient placement, other placement, other drawn in front, shift, held out)
+COMPOSITES = {
+    "A (tuned)": (pc.Placement(0.55, (128, 120), False, 1280),
+                  pc.Placement(0.5, (-150, 150), True, 1280), True, 7, False),
+    "B (tuned)": (pc.Placement(0.55, (128, 120), False, 1280),
+                  pc.Placement(0.5, (-90, 150), True, 1280), False, 10, False),
+    "C (held out)": (pc.Placement(0.5, (-40, 170), False, 1280),
+                     pc.Placement(0.48, (330, 160), False, 1280), True, 12, True),
+}  # fmt: skip
+
+
+def mid(body: np.ndarray) -> np.ndarray:
+    return 0.5 * (body[:, BODY_INDEX["left_shoulder"]] + body[:, BODY_INDEX["right_shoulder"]])
+
+
+def composite_row(name: str, src: list[np.ndarray], tmp: Path) -> list[str]:
+    at_p, at_o, front, shift, _ = COMPOSITES[name]
+    other = src[shift:] + src[:shift]
+    alone = analysis.analyze(pc.write(tmp / "alone.mp4", pc.composite(src, None, (960, 540), at_p),
+                                      FPS), "right", AFTER)  # fmt: skip
+    two = pc.write(tmp / "two.mp4", pc.composite(src, other, (960, 540), at_p, at_o, front), FPS)
+    sw = float(np.nanmedian(np.linalg.norm(np.diff(alone.pose.body_image[:, :2], axis=1), axis=2)))
+    row = [name]
+    face = at_p.map(np.array([610.0, 330.0]))  # the patient's face, as a therapist would click
+    auto = _view(two, AFTER)[1]
+    row_auto = "patient" if auto is not None and auto.patient is not None and abs(
+        auto.tracks[auto.patient].last().centre[0] - face[0]) < 100 else "other"  # fmt: skip
+    for params in (BEFORE, AFTER):
+        view = _view(two, params, (float(face[0]), float(face[1])))[0]
+        got = analysis.estimate_poses(two, video.probe(two, VIDEO), "right", params,
+                                      view=view)[0]  # fmt: skip
+        n = len(got)
+        truth = mid(alone.pose.body_image)[:n]
+        ok = np.isfinite(mid(got.body_image)).all(1) & np.isfinite(truth).all(1)
+        on = (np.linalg.norm(mid(got.body_image) - truth, axis=1)[ok] < 0.25 * sw).mean()
+        mine = alone.pose.hand_image[:n, 0]
+        src_hand = at_p.unmap(alone.pose.hand_image[:, 0])
+        theirs = at_o.map(src_hand[(np.arange(n) + shift) % len(src_hand)])
+        hand = got.hand_image[:, 0]
+        both = np.isfinite(hand).all(1) & np.isfinite(mine).all(1) & np.isfinite(theirs).all(1)
+        dm = np.linalg.norm(hand - mine, axis=1)[both]
+        dt = np.linalg.norm(hand - theirs, axis=1)[both]
+        row += [f"{ok.mean():.2f}", f"{on:.2f}", f"{((dm < dt) & (dm < 0.35 * sw)).mean():.2f}"]
+    return [*row, row_auto]
+
+
+def _view(path: Path, params: analysis.AnalysisParams, at=None):  # type: ignore[no-untyped-def]
+    """(the patient view, the people found) for ``params``; ``at`` = the user's point."""
+    from worker.pipeline.camera import Calibration
+    from worker.pipeline.pose import follow
+
+    if not params.people:
+        return None, None
+    info = video.probe(path, VIDEO)
+    found = follow.find_people(path, info, VIDEO, params.model_max_side, 6, Calibration(None),
+                               person_at=at)  # fmt: skip
+    view = follow.patient_view(found, (info.width, info.height)) if found else None
+    return view, found
+
+
+def fill(a: np.ndarray) -> np.ndarray:
+    ok = np.isfinite(a.reshape(len(a), -1)).all(1)
+    idx = np.flatnonzero(ok)
+    return np.array([a[i] if ok[i] else a[idx[np.argmin(abs(idx - i))]] for i in range(len(a))])
+
+
+def tracked(pose) -> float:  # type: ignore[no-untyped-def]
+    arm = [BODY_INDEX[f"{pose.hand}_{j}"] for j in ("shoulder", "elbow", "wrist")]
+    return float(((pose.hand_score >= 0.5) & (pose.body_visibility[:, arm] >= 0.5).all(1)).mean())
+
+
+def occlusion_rows(label: str, frames: list[np.ndarray], fps: float, tmp: Path) -> list[list[str]]:
+    vp = video.VideoParams(fps=fps, min_duration_s=1.0)
+    after = analysis.AnalysisParams(video=vp)
+    before = analysis.AnalysisParams(video=vp, people=False, max_hand_gap_frames=0,
+                                     backend_options=BEFORE.backend_options)  # fmt: skip
+    clean = analysis.analyze(pc.write(tmp / "clean.mp4", frames, fps), "right", after)
+    b, h = clean.pose.body_image, fill(clean.pose.hand_image)
+    wrist = fill(b[:, BODY_INDEX["right_wrist"]])
+    fore = wrist - fill(b[:, BODY_INDEX["right_elbow"]])
+    sw = float(np.nanmedian(np.linalg.norm(b[:, 0] - b[:, 1], axis=1)))
+    palm = h[:, 9] - h[:, 0]
+    size = float(np.median(np.linalg.norm(palm, axis=1)))
+    tips = h[:, [8, 12, 16, 20]].mean(1)
+    occluders = {
+        "brace": pc.band(frames, wrist - 0.15 * fore, fore, 0.35 * sw,
+                         0.3 * float(np.linalg.norm(fore, axis=1).mean())),
+        "bar": pc.band(frames, 0.5 * (h[:, 9] + tips), palm, 2.0 * size, 0.35 * size,
+                       (150, 120, 90)),
+        "block": pc.band(frames, h[:, [2, 5]].mean(1), palm, 0.7 * size, 0.7 * size,
+                         (200, 40, 40)),
+    }  # fmt: skip
+    rows = [[f"{label} clean", f"{tracked(clean.pose):.2f}", f"{clean.angles.valid.mean():.2f}"]]
+    for name, occ in occluders.items():
+        clip = pc.write(tmp / f"{name}.mp4", occ, fps)
+        row = [f"{label} {name}"]
+        for params in (before, after):
+            r = analysis.analyze(clip, "right", params)
+            both = r.angles.valid & clean.angles.valid
+            d = np.abs(r.angles.values[both] - clean.angles.values[both])
+            row += [f"{tracked(r.pose):.2f}", f"{r.angles.valid.mean():.2f}"]
+        row.append(f"{np.median(d):.2f} (n={both.sum()})")
+        rows.append(row)
+    return rows
+
+
+def main() -> None:
+    if not MEDIA.is_dir():
+        sys.exit(f"media folder not found at {MEDIA}")
+    tmp = Path(tempfile.mkdtemp(prefix="bbt-people-"))
+    src = pc.read_frames(MEDIA / "upper_body_thumbs_up_720p.mp4", FPS, 3.0, 1.0)
+    print("Composite (two real people, 960x540, 3 s at 15 fps); per run: frames with a body,")
+    print("shoulders on the patient (< 0.25 shoulder widths), tested hand the patient's;")
+    print("after = the patient given by a point on her face; auto = whom the rule chose\n")
+    print(f"{'clip':<14}{'before: body  shoulders  hand':>32}{'after: body  shoulders  hand':>32}"
+          "   auto")  # fmt: skip
+    for name in COMPOSITES:
+        r = composite_row(name, src, tmp)
+        print(f"{r[0]:<14}{r[1]:>14}{r[2]:>11}{r[3]:>7}{r[4]:>14}{r[5]:>11}{r[6]:>7}   {r[7]}")
+    print("\nOcclusion: tracked = hand measured and arm seen; valid = after kinematics;")
+    print("angles = median |after - clean| degrees on frames valid in both\n")
+    print(f"{'clip':<24}{'tracked before':>15}{'valid before':>13}{'tracked after':>14}"
+          f"{'valid after':>12}   angles")  # fmt: skip
+    seated = pc.read_frames(MEDIA / "seated_reach_grasp_cube_aruco.mp4", 10.0, 5.5)
+    seated = [cv2.resize(f, (520, 476), interpolation=cv2.INTER_CUBIC) for f in seated]
+    thumbs = pc.read_frames(MEDIA / "upper_body_thumbs_up_720p.mp4", 22.0, 3.0, 1.0)
+    thumbs = [cv2.resize(f, (960, 540), interpolation=cv2.INTER_AREA) for f in thumbs]
+    for label, frames, fps in (("seated (tuned)", seated, 10.0),
+                               ("thumbs (held out)", thumbs, 22.0)):  # fmt: skip
+        for r in occlusion_rows(label, frames, fps, tmp):
+            if len(r) == 3:
+                print(f"{r[0]:<24}{'':>15}{'':>13}{r[1]:>14}{r[2]:>12}")
+            else:
+                print(f"{r[0]:<24}{r[1]:>15}{r[2]:>13}{r[3]:>14}{r[4]:>12}   {r[5]}")
+
+
+if __name__ == "__main__":
+    main()

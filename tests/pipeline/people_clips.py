@@ -1,0 +1,147 @@
+"""Test clips made from real footage with known answers: a second real person beside the
+patient, and occluders pasted over a real hand (issue 10).
+
+Everything here is built from ../shared/media frames; callers skip when that folder is absent.
+People are cut out with MediaPipe's selfie segmentation (in the wheel) and pasted onto a grey
+canvas, so where each person stands is known exactly: a keypoint of the source clip maps to
+``offset + scale * point`` (mirrored first when ``mirror``) in the composite.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from tests.clips import make_clip
+from worker.pipeline import decode, video
+
+BACKGROUND = 70
+
+
+def read_frames(path: Path, fps: float, seconds: float, start_s: float = 0.0) -> list[np.ndarray]:
+    """RGB frames (H, W, 3) uint8 of ``path`` resampled to ``fps`` from ``start_s`` (the test
+    is skipped when the media file is not there)."""
+    if not path.is_file():
+        import pytest
+
+        pytest.skip(f"{path.name} not found in the media folder")
+    params = video.VideoParams(fps=fps, min_duration_s=0.5)
+    info = video.probe(path, params)
+    first, last = round(start_s * fps), round((start_s + seconds) * fps)
+    frames = decode.iter_frames(path, info, params, start_index=first, stop_index=last)
+    return [f.rgb for f in frames]
+
+
+def person_masks(frames: list[np.ndarray]) -> list[np.ndarray]:
+    """(H, W) float masks in [0, 1] of the person in each frame (selfie segmentation)."""
+    import mediapipe as mp
+
+    out = []
+    with mp.solutions.selfie_segmentation.SelfieSegmentation(model_selection=1) as seg:
+        for rgb in frames:
+            m = seg.process(rgb).segmentation_mask
+            out.append(np.clip((m - 0.3) / 0.4, 0.0, 1.0).astype(np.float32))
+    return out
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where a source clip's person is pasted: ``canvas = offset + scale * p`` for a source
+    point p (after mirroring p.x -> src_width - p.x when ``mirror``)."""
+
+    scale: float
+    offset: tuple[float, float]
+    mirror: bool
+    src_width: int
+
+    def unmap(self, pts: np.ndarray) -> np.ndarray:
+        """(..., 2) canvas px -> (..., 2) source px (the inverse of ``map``)."""
+        p = (np.array(pts, dtype=float) - np.asarray(self.offset)) / self.scale
+        if self.mirror:
+            p[..., 0] = self.src_width - p[..., 0]
+        return p
+
+    def map(self, pts: np.ndarray) -> np.ndarray:
+        """(..., 2) source px -> (..., 2) canvas px."""
+        p = np.array(pts, dtype=float)
+        if self.mirror:
+            p[..., 0] = self.src_width - p[..., 0]
+        return np.asarray(self.offset) + self.scale * p
+
+
+def paste(canvas: np.ndarray, rgb: np.ndarray, mask: np.ndarray, where: Placement) -> None:
+    """Blend ``rgb`` (masked) onto ``canvas`` in place at ``where``."""
+    if where.mirror:
+        rgb, mask = rgb[:, ::-1], mask[:, ::-1]
+    h, w = rgb.shape[:2]
+    size = (round(w * where.scale), round(h * where.scale))
+    small = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA).astype(np.float32)
+    m = cv2.resize(mask, size, interpolation=cv2.INTER_AREA)[..., None]
+    x0, y0 = round(where.offset[0]), round(where.offset[1])
+    H, W = canvas.shape[:2]
+    cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x0 + size[0], W), min(y0 + size[1], H)
+    if cx1 <= cx0 or cy1 <= cy0:
+        return
+    sub = canvas[cy0:cy1, cx0:cx1].astype(np.float32)
+    src = small[cy0 - y0 : cy1 - y0, cx0 - x0 : cx1 - x0]
+    mm = m[cy0 - y0 : cy1 - y0, cx0 - x0 : cx1 - x0]
+    canvas[cy0:cy1, cx0:cx1] = (mm * src + (1 - mm) * sub).round().astype(np.uint8)
+
+
+def composite(
+    patient: list[np.ndarray],
+    other: list[np.ndarray] | None,
+    size: tuple[int, int],
+    at_patient: Placement,
+    at_other: Placement | None = None,
+    other_in_front: bool = True,
+) -> list[np.ndarray]:
+    """Frames with both people pasted (the other person drawn over the patient when
+    ``other_in_front``, as a therapist's hand over the patient's); the patient alone when
+    ``other`` is None."""
+    pm = person_masks(patient)
+    om = person_masks(other) if other else []
+    out = []
+    for i in range(len(patient)):
+        canvas = np.full((size[1], size[0], 3), BACKGROUND, np.uint8)
+        layers = [(patient[i], pm[i], at_patient)]
+        if other and at_other:
+            j = i % len(other)
+            layers.append((other[j], om[j], at_other))
+        for rgb, mask, where in layers if other_in_front else layers[::-1]:
+            paste(canvas, rgb, mask, where)
+        out.append(canvas)
+    return out
+
+
+def write(path: Path, frames: list[np.ndarray], fps: float) -> Path:
+    h, w = frames[0].shape[:2]
+    return make_clip(path, fps=fps, size=(w, h), frames=frames,
+                     times_s=[i / fps for i in range(len(frames))])  # fmt: skip
+
+
+def band(
+    frames: list[np.ndarray],
+    centres: np.ndarray,
+    along: np.ndarray,
+    length: float,
+    width: float,
+    colour: tuple[int, int, int] = (25, 25, 30),
+) -> list[np.ndarray]:
+    """Paste a filled rectangle on each frame: centred at ``centres[i]`` (N, 2) px, its long
+    side ``length`` px across the direction ``along[i]`` (N, 2), ``width`` px along it (a brace
+    over the wrist, a bar across the fingers). Frames whose centre is NaN are left as they are."""
+    out = []
+    for rgb, c, d in zip(frames, centres, along, strict=True):
+        img = rgb.copy()
+        if np.isfinite(c).all() and np.isfinite(d).all() and np.linalg.norm(d) > 1e-6:
+            u = d / np.linalg.norm(d)  # along the forearm
+            n = np.array([-u[1], u[0]])  # across it
+            hl, hw = 0.5 * length * n, 0.5 * width * u
+            quad = np.array([c - hl - hw, c + hl - hw, c + hl + hw, c - hl + hw])
+            cv2.fillConvexPoly(img, np.round(quad).astype(np.int32), colour, cv2.LINE_AA)
+        out.append(img)
+    return out

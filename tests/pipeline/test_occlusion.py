@@ -1,0 +1,96 @@
+"""Hands through occlusion (issue 10): real clips with occluders pasted over the hand.
+
+The seated reach-to-grasp clip of ../shared/media (a real man reaching for a cube) gets a dark
+band over the forearm just above the wrist, like a brace, and a block over the grasp, placed
+each frame where the clean clip's analysis saw the wrist and hand. The fingers stay in view.
+"Before" is the previous hand search (one hand tracked in a square on the pose wrist, no
+re-acquisition, no following of the hand, whole frame), "after" the default.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.pipeline import people_clips as pc
+from worker.pipeline import analysis, video
+from worker.pipeline.pose.base import BODY_INDEX, PoseSequence
+
+pytestmark = pytest.mark.slow
+
+FPS = 10.0
+VIDEO = video.VideoParams(fps=FPS, min_duration_s=1.0)
+AFTER = analysis.AnalysisParams(video=VIDEO)
+BEFORE = analysis.AnalysisParams(
+    video=VIDEO,
+    people=False,
+    max_hand_gap_frames=0,
+    backend_options=(("follow_hand", False), ("max_num_hands", 1), ("reacquire", False),
+                     ("widen_lost", 1.0)),
+)  # fmt: skip
+
+
+def tracked(pose: PoseSequence) -> np.ndarray:
+    """(T,) the tested hand measured and the arm seen (what the pose stage decides; the
+    kinematics stage may still refuse a frame for its own reasons)."""
+    arm = [BODY_INDEX[f"{pose.hand}_{j}"] for j in ("shoulder", "elbow", "wrist")]
+    return (pose.hand_score >= 0.5) & (pose.body_visibility[:, arm] >= 0.5).all(axis=1)
+
+
+def nearest_filled(a: np.ndarray) -> np.ndarray:
+    """(T, ...) with every NaN frame replaced by the nearest finite frame."""
+    flat = np.isfinite(a.reshape(len(a), -1)).all(axis=1)
+    idx = np.flatnonzero(flat)
+    return np.array([a[i] if flat[i] else a[idx[np.argmin(abs(idx - i))]] for i in range(len(a))])
+
+
+@pytest.fixture(scope="module")
+def clips(media_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
+    import cv2
+
+    src = pc.read_frames(media_dir / "seated_reach_grasp_cube_aruco.mp4", FPS, 5.5)
+    frames = [cv2.resize(f, (520, 476), interpolation=cv2.INTER_CUBIC) for f in src]
+    d = tmp_path_factory.mktemp("occlusion")
+    clean_path = pc.write(d / "clean.mp4", frames, FPS)
+    clean = analysis.analyze(clean_path, "right", AFTER)
+    body, hand = clean.pose.body_image, nearest_filled(clean.pose.hand_image)
+    wrist = nearest_filled(body[:, BODY_INDEX["right_wrist"]])
+    fore = wrist - nearest_filled(body[:, BODY_INDEX["right_elbow"]])
+    sw = float(np.nanmedian(np.linalg.norm(body[:, 0] - body[:, 1], axis=1)))
+    palm = hand[:, 9] - hand[:, 0]
+    size = float(np.median(np.linalg.norm(palm, axis=1)))
+    brace = pc.band(frames, wrist - 0.15 * fore, fore, 0.35 * sw,
+                    0.3 * float(np.linalg.norm(fore, axis=1).mean()))  # fmt: skip
+    block = pc.band(frames, hand[:, [2, 5]].mean(axis=1), palm, 0.7 * size, 0.7 * size,
+                    (200, 40, 40))  # fmt: skip
+    return {
+        "clean": clean,
+        "brace": pc.write(d / "brace.mp4", brace, FPS),
+        "block": pc.write(d / "block.mp4", block, FPS),
+    }
+
+
+def test_brace_over_the_wrist(clips: dict[str, object]) -> None:
+    clean = clips["clean"]
+    assert isinstance(clean, analysis.Analysis)
+    before = analysis.analyze(clips["brace"], "right", BEFORE)  # type: ignore[arg-type]
+    after = analysis.analyze(clips["brace"], "right", AFTER)  # type: ignore[arg-type]
+    assert tracked(clean.pose).mean() > 0.9
+    assert tracked(after.pose).mean() >= 0.9
+    assert tracked(after.pose).mean() >= tracked(before.pose).mean()
+    both = after.angles.valid & clean.angles.valid
+    assert both.sum() > 0.5 * len(both)
+    diff = np.abs(after.angles.values[both] - clean.angles.values[both])
+    assert np.median(diff) <= 3.0
+    # Bridged frames are marked and never counted.
+    bridged = np.array([n.startswith("hand interpolated") for n in after.pose.notes])
+    assert not (after.angles.valid & bridged).any()
+
+
+def test_block_in_the_grasp(clips: dict[str, object]) -> None:
+    before = analysis.analyze(clips["block"], "right", BEFORE)  # type: ignore[arg-type]
+    after = analysis.analyze(clips["block"], "right", AFTER)  # type: ignore[arg-type]
+    assert tracked(after.pose).mean() >= 0.8
+    assert tracked(after.pose).mean() > tracked(before.pose).mean() + 0.05

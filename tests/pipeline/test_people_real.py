@@ -1,0 +1,115 @@
+"""The patient found and followed on composites of real footage (issue 10).
+
+The clip: two real people side by side on a 960×540 canvas, both central, cut out of
+../shared/media/upper_body_thumbs_up_720p.mp4 with selfie segmentation. The patient (right, a
+little larger and more central) raises her right hand; the second person, mirrored and drawn in
+front, raises hers right beside it, across the patient's tested-hand square. Where each person
+and hand really is comes from the patient pasted alone the same way: the composite's patient
+is at those positions, the second person at ``Placement`` mapped positions (known answers).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.pipeline import people_clips as pc
+from worker.pipeline import analysis, video
+from worker.pipeline.analyze_file import analyze_file
+from worker.pipeline.camera import Calibration
+from worker.pipeline.pose.base import BODY_INDEX
+
+pytestmark = pytest.mark.slow
+
+FPS = 15.0
+SHIFT = 7  # the second person's clip runs this many frames ahead of the patient's
+PATIENT = pc.Placement(0.55, (128, 120), False, 1280)
+OTHER = pc.Placement(0.5, (-150, 150), True, 1280)
+PARAMS = analysis.AnalysisParams(video=video.VideoParams(fps=FPS, min_duration_s=1.0))
+
+
+@pytest.fixture(scope="module")
+def clips(media_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    src = pc.read_frames(media_dir / "upper_body_thumbs_up_720p.mp4", FPS, 3.0, 1.0)
+    other = src[SHIFT:] + src[:SHIFT]
+    d = tmp_path_factory.mktemp("people")
+    return {
+        "alone": pc.write(d / "alone.mp4", pc.composite(src, None, (960, 540), PATIENT), FPS),
+        "two": pc.write(d / "two.mp4", pc.composite(src, other, (960, 540), PATIENT, OTHER), FPS),
+    }
+
+
+@pytest.fixture(scope="module")
+def alone(clips: dict[str, Path]) -> analysis.Analysis:
+    return analysis.analyze(clips["alone"], "right", PARAMS)
+
+
+def shoulders(pose_body: np.ndarray) -> np.ndarray:
+    return 0.5 * (
+        pose_body[:, BODY_INDEX["left_shoulder"]] + pose_body[:, BODY_INDEX["right_shoulder"]]
+    )
+
+
+def test_patient_is_followed_and_the_hand_is_hers(
+    clips: dict[str, Path], alone: analysis.Analysis, tmp_path: Path
+) -> None:
+    out = tmp_path / "two.bbt"
+    two = analyze_file(clips["two"], "right", out, PARAMS, given=Calibration(None))
+    assert two.people is not None and len(two.people.tracks) == 2
+    patient = two.people.tracks[two.people.patient or 0].last()
+    assert abs(patient.centre[0] - PATIENT.map(np.array([640.0, 0.0]))[0]) < 80  # the right one
+    sw = float(
+        np.nanmedian(
+            np.linalg.norm(alone.pose.body_image[:, 0] - alone.pose.body_image[:, 1], axis=1)
+        )
+    )
+    # Shoulders: on the patient (where she is alone) in >= 95 % of the frames with a body.
+    got, truth = shoulders(two.pose.body_image), shoulders(alone.pose.body_image)
+    has_body = np.isfinite(got).all(axis=1) & np.isfinite(truth).all(axis=1)
+    assert has_body.mean() > 0.9
+    on_patient = np.linalg.norm(got - truth, axis=1)[has_body] < 0.25 * sw
+    assert on_patient.mean() >= 0.95, on_patient.mean()
+    # The hand: nearer the patient's own hand than the second person's, in >= 90 % of frames.
+    n = len(two.pose)
+    mine = alone.pose.hand_image[:n, 0]
+    src = PATIENT.unmap(alone.pose.hand_image[:, 0])
+    theirs = OTHER.map(src[(np.arange(n) + SHIFT) % len(src)])
+    hand = two.pose.hand_image[:, 0]
+    both = (
+        np.isfinite(hand).all(axis=1)
+        & np.isfinite(mine).all(axis=1)
+        & np.isfinite(theirs).all(axis=1)
+    )
+    assert both.mean() > 0.7
+    d_mine = np.linalg.norm(hand - mine, axis=1)[both]
+    d_theirs = np.linalg.norm(hand - theirs, axis=1)[both]
+    assert ((d_mine < d_theirs) & (d_mine < 0.35 * sw)).mean() >= 0.9
+    # What was written: people.json with both people and the choice, and summary's block.
+    data = json.loads((out / "people.json").read_text())
+    assert len(data["people"]) == 2 and sum(p["patient"] for p in data["people"]) == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert (
+        summary["people"]["count"] == 2 and summary["people"]["rule"] == "frontal_central_largest"
+    )
+    assert any("2 people in view" in w for w in summary["warnings"])
+
+
+def test_choosing_the_other_person_follows_her(
+    clips: dict[str, Path], alone: analysis.Analysis
+) -> None:
+    # --person-at a point on the second person's face: her shoulders are measured instead.
+    face = OTHER.map(np.array([610.0, 330.0]))
+    # She is mirrored: her raised hand is a left hand to the model.
+    other = analysis.analyze(clips["two"], "left", PARAMS.__class__(
+        video=PARAMS.video, person_at=(float(face[0]), float(face[1]))))  # fmt: skip
+    assert other.people is not None and other.people.rule == "chosen_by_user"
+    got = shoulders(other.pose.body_image)
+    truth = OTHER.map(PATIENT.unmap(shoulders(alone.pose.body_image)))
+    n = len(got)
+    truth = truth[(np.arange(n) + SHIFT) % len(truth)]
+    ok = np.isfinite(got).all(axis=1) & np.isfinite(truth).all(axis=1)
+    assert ok.mean() > 0.8
+    assert (np.linalg.norm(got - truth, axis=1)[ok] < 80).mean() >= 0.9
