@@ -184,6 +184,7 @@ class Settings(BaseSettings):
             backend=chosen.pose_backend,
             backend_options=chosen.pose_backend_options(),
             workers=self.pose_workers if workers is None else workers,
+            faces=self.face_blur_params(),
         )
 
     def face_blur_params(self) -> Any:

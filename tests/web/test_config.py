@@ -53,3 +53,9 @@ def test_default_secret_refused_outside_development(env: str) -> None:
 def test_env_prefix(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("BBT_MAX_UPLOAD_MB", "7")
     assert Settings(_env_file=None).max_upload_bytes == 7 * 1024 * 1024  # type: ignore[call-arg]
+
+
+def test_face_blur_setting_reaches_the_pipeline(monkeypatch: pytest.MonkeyPatch) -> None:
+    assert Settings(_env_file=None).analysis_params().faces.enabled  # type: ignore[call-arg]
+    monkeypatch.setenv("BBT_FACE_BLUR", "false")
+    assert not Settings(_env_file=None).analysis_params().faces.enabled  # type: ignore[call-arg]

@@ -22,6 +22,7 @@ import numpy as np
 from worker.pipeline import decode, people, video
 from worker.pipeline.camera import LOW_CONFIDENCE, Calibration
 from worker.pipeline.errors import NoPersonError, PoseError, VideoTooShortError
+from worker.pipeline.faces import FaceBlurParams
 from worker.pipeline.kinematics import Angles, KinematicsParams, compute_angles
 from worker.pipeline.pose.base import (
     BODY_INDEX,
@@ -62,6 +63,7 @@ class AnalysisParams:
         person_at: the user's choice as a point (x, y) in recording px.
         max_hand_gap_frames: hand gaps up to this many frames are interpolated (marked in the
             notes, never valid).
+        faces: how faces are blurred in every picture written (default: on).
     """
 
     video: video.VideoParams = field(default_factory=video.VideoParams)
@@ -75,6 +77,7 @@ class AnalysisParams:
     person: int | None = None
     person_at: tuple[float, float] | None = None
     max_hand_gap_frames: int = 3
+    faces: FaceBlurParams = field(default_factory=FaceBlurParams)
 
 
 @dataclass(frozen=True)

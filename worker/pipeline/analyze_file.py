@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from worker.pipeline import artifacts, people_files, video
+from worker.pipeline import artifacts, faces, people_files, video
 from worker.pipeline.analysis import Analysis, AnalysisParams, Progress, analyze
 from worker.pipeline.camera import Calibration, applies, withheld
 from worker.pipeline.errors import CalibrationError
@@ -138,14 +138,26 @@ def analyze_file(
     work = artifacts.work_dir(out)
     shutil.rmtree(work, ignore_errors=True)
     try:
-        artifacts.write_analysis(result, work)
+        artifacts.write_analysis(result, work, faces_params=params.faces)
         if result.people is not None:  # people.json, the people frame, summary's "people"
-            people_files.write_people(result.people, work)
+            people_files.write_people(result.people, work, params.faces)
         if frame is not None:
-            artifacts.write_calibration_frame(frame, work)
+            artifacts.write_calibration_frame(frame, work, params.faces, _heads(result, cal))
         if out.exists():
             shutil.rmtree(out)
         os.replace(work, out)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return result
+
+
+def _heads(result: Analysis, cal: Calibration) -> list[faces.Box]:
+    """Head boxes on the calibration frame: the patient's (from the pose of that frame) and
+    everyone's found by the people stage (where each was seen nearest the representative
+    frame; people sit still at a BBT), in recording pixels."""
+    i = int(cal.details.get("best_frame", 0) or 0)
+    heads = [faces.head_box(result.pose.body_image[i])] if 0 <= i < len(result.pose) else []
+    if result.people is not None:
+        found = (result.people.on_frame(k) for k in range(len(result.people.tracks)))
+        heads += [p.head for p in found if p is not None]
+    return [h for h in heads if h is not None]
