@@ -25,6 +25,7 @@ from app.services.people import people_view
 from app.services.progress import is_stale
 from app.services.reference_cache import load_reference
 from app.services.scores import rescoring_against
+from worker.pipeline.artifacts import SUMMARY_JSON
 from worker.pipeline.errors import InvalidReferenceError
 
 OVERLAYS_SHOWN = 6  # overlay previews on the page, spread over the recording
@@ -114,13 +115,17 @@ def recording_context(
     """The recording page: status, summary, score, calibration card and figures."""
     done = recording.status == Status.done.value
     folder = cache.stored(recording.artifact_dir)
-    summary = cache.summary(folder) if done else None
+    # A re-run (another person chosen, a retry) replaces the folder only once it is done, so
+    # the earlier result stays readable meanwhile; the page says it is the previous one.
+    rerun = recording.status not in (Status.done.value, Status.failed.value)
+    previous = rerun and folder is not None and (folder / SUMMARY_JSON).is_file()
+    summary = cache.summary(folder) if done or previous else None
     if summary and recording.healthy_subject_id is not None:  # a healthy subject, no patient
         summary = {**summary, "warnings": [_healthy_words(w) for w in summary.get("warnings", [])]}
     score = latest_score(recording)
     overlays = spread([Path(o).name for o in (summary or {}).get("overlays", [])], OVERLAYS_SHOWN)
     umap_fig = None
-    if score is not None and done:
+    if score is not None and (done or previous):
         coords = cache.npz_array(cache.stored(score.umap_path), "umap")
         umap_fig = umap_figure(
             score.reference_set, [(f"recording #{recording.id}", recording.side or "", coords)]
@@ -129,6 +134,7 @@ def recording_context(
     angles_fig = figures.angle_series(table.times_s, table.values, table.valid) if table else None
     return {
         "rec": recording,
+        "previous_result": previous,
         "stale": is_stale(recording),
         "visit": recording.visit,
         "patient": recording.visit.patient if recording.visit else None,

@@ -76,3 +76,16 @@ def test_a_recording_shorter_than_the_test_is_not_compared(
     html = client.get(f"/recordings/{rec.id}").text
     assert 'id="mv-count-differs"' not in html  # 10 s of a 60 s test: not comparable
     assert "covers 10.0 s of the 60 s test" in html
+
+
+def test_a_rerun_keeps_the_previous_result_shown(
+    auth: Any, client: Any, db: Any, factory: Any
+) -> None:
+    rec, movement = _done_recording(db, factory, block_count=None, duration_s=10.0)
+    rec.status = "pose"  # e.g. another person chosen: the analysis runs again
+    db.commit()
+    auth.login()
+    html = client.get(f"/recordings/{rec.id}").text
+    assert 'id="previous-result"' in html
+    assert f'<dd id="mv-transports">{movement["transports"]}</dd>' in html
+    assert 'id="valid-fraction"' in html
