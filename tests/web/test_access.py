@@ -14,7 +14,17 @@ from typing import Any
 
 import pytest
 
-from app.routes import admin, auth, calibration, health, patients, recordings, reports
+from app.routes import (
+    admin,
+    auth,
+    calibration,
+    capture,
+    health,
+    patients,
+    people,
+    recordings,
+    reports,
+)
 
 from .conftest import PASSWORD, csrf
 
@@ -117,13 +127,24 @@ MATRIX = [
          body=b"not a reference file"),
     Case("GET", "/admin/references/{reference_id}/export", ADMIN, 303,
          "/admin/references/{reference_id}"),
+    Case("POST", "/recordings/{recording_id}/calibration/setup", LOGIN, 303,
+         "/recordings/{recording_id}#calibration", data={"setup_id": "{setup_id}"}),
+    Case("GET", "/recordings/{recording_id}/people/frame.jpg", LOGIN, 404, "no people frame"),
+    Case("POST", "/recordings/{recording_id}/person", LOGIN, 409, "current analysis",
+         data={"person": "1"}),
+    Case("GET", "/visits/{visit_id}/capture", LOGIN, 200, "capture"),
+    Case("POST", "/visits/{visit_id}/capture/gravity", LOGIN, 400, "not JSON",
+         body=b"not json"),
+    Case("POST", "/visits/{visit_id}/capture/recordings", LOGIN, 400, '"ok":false',
+         body=NOT_A_VIDEO),
 ]  # fmt: skip
 ROLES = ("anonymous", "therapist", "admin")
 
 
 def test_every_route_is_in_the_matrix() -> None:
     declared = set()
-    for module in (admin, auth, calibration, health, patients, recordings, reports):
+    for module in (admin, auth, calibration, capture, health, patients, people, recordings,
+                   reports):  # fmt: skip
         for route in module.router.routes:
             for method in getattr(route, "methods", set()) - {"HEAD"}:
                 declared.add((method, route.path))  # type: ignore[attr-defined]
