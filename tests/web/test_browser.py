@@ -61,7 +61,7 @@ def _clip(request: pytest.FixtureRequest) -> tuple[Path, bool]:
 
 def test_therapist_flow(
     request: pytest.FixtureRequest, web_env: dict[str, str], auth: Any, live_server: str,
-    page: Any, start_worker: Any, artifacts_dir: Path, active_reference: Any,
+    page: Any, start_worker: Any, artifacts_dir: Path, stand_in_reference: Any,
 ) -> None:  # fmt: skip
     clip, has_person = _clip(request)
     purge_queues(web_env)
@@ -101,7 +101,7 @@ def test_therapist_flow(
         return
     page.wait_for_selector("#umap-plot[data-rendered='1']", timeout=30_000)
     assert page.inner_text("#score-value").strip()
-    assert "R-SYN-TEST" in page.inner_text("#score-reference")
+    assert "R-STAND-IN" in page.inner_text("#score-reference")
     assert page.locator("#umap-plot .main-svg").count() > 0
     shot("3-done")
 

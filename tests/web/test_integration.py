@@ -53,7 +53,7 @@ def test_upload_processed_and_scored(
     db: Any,
     person_clip: Path,
     start_worker: Any,
-    active_reference: Any,
+    stand_in_reference: Any,
 ) -> None:
     purge_queues(web_env)
     start_worker("w1")
@@ -69,7 +69,7 @@ def test_upload_processed_and_scored(
     assert s["status"] == "done", s
     assert "pose" in statuses
     page = client.get(f"/recordings/{rid}").text
-    assert 'id="score-value"' in page and "R-SYN-TEST" in page and "umap-plot" in page
+    assert 'id="score-value"' in page and "R-STAND-IN" in page and "umap-plot" in page
 
 
 @pytest.mark.media
