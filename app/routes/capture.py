@@ -15,13 +15,11 @@ from functools import partial
 from fastapi import APIRouter, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, Response
-from sqlalchemy.orm import Session
 from starlette.requests import ClientDisconnect
 
 from app import storage
 from app.deps import CsrfDep, CurrentUser, SessionDep, SettingsDep, VisitDep
-from app.models import Recording, User
-from app.services import audit, capture, jobs, recordings
+from app.services import capture, jobs, recordings
 from app.services.capture import CaptureError
 from app.services.recordings import SIDES, UploadError
 from app.templating import render
@@ -49,27 +47,13 @@ async def capture_gravity(
     return JSONResponse({"ok": True, "token": token}, status_code=201)
 
 
-def _release(session: Session) -> None:
-    session.commit()
-    session.close()
-
-
-def _commit_and_enqueue(session: Session, user: User, rec: Recording) -> bool:
-    audit.record(session, user=user, action="upload", object_type="recording", object_id=rec.id,
-                 detail="phone capture")  # fmt: skip
-    session.commit()  # the row (and the sidecar beside its video) exist before the job does
-    sent = jobs.enqueue_analysis(session, recording=rec) is not None
-    session.commit()
-    return sent
-
-
 @router.post("/visits/{visit_id}/capture/recordings")
 async def capture_upload(
     request: Request, session: SessionDep, settings: SettingsDep, user: CurrentUser, visit: VisitDep
 ) -> Response:
     """The recorded video (raw body), with ``?gravity=TOKEN`` from ``capture_gravity``."""
     qp = request.query_params
-    await run_in_threadpool(_release, session)
+    await run_in_threadpool(jobs.release_connection, session)
     try:
         meta = recordings.parse_meta(hand=qp.get("hand", ""), side=qp.get("side", ""),
                                      block_count=qp.get("block_count", ""),
@@ -94,7 +78,9 @@ async def capture_upload(
         session.rollback()
         status = exc.status if isinstance(exc, UploadError) else 400
         return JSONResponse({"ok": False, "error": exc.message}, status_code=status)
-    sent = await run_in_threadpool(_commit_and_enqueue, session, user, rec)
+    sent = await run_in_threadpool(
+        partial(jobs.enqueue_upload, session, user=user, recording=rec, detail="phone capture")
+    )
     log.info("recording %s captured on a phone (gravity: %s)", rec.id, attached)
     body = {"ok": True, "id": rec.id, "url": f"/recordings/{rec.id}", "queued": sent,
             "gravity": attached}  # fmt: skip

@@ -57,7 +57,7 @@ async def receive_upload(
     back to the pool) first; storing the row opens a new short transaction on it afterwards.
     """
     qp = request.query_params
-    await run_in_threadpool(_release_connection, session)
+    await run_in_threadpool(jobs.release_connection, session)
     try:
         meta = recordings.parse_meta(
             hand=qp.get("hand", ""),
@@ -88,27 +88,12 @@ async def receive_upload(
         if exc.existing_id:
             body["existing_url"] = f"/recordings/{exc.existing_id}"
         return JSONResponse(body, status_code=exc.status)
-    sent = await run_in_threadpool(_commit_and_enqueue, session, user, rec)
+    sent = await run_in_threadpool(partial(jobs.enqueue_upload, session, user=user, recording=rec))
     log.info("recording %s uploaded (%d bytes)", rec.id, rec.size_bytes or 0)
     body = {"ok": True, "id": rec.id, "url": f"/recordings/{rec.id}", "queued": sent}
     if not sent:
         body["message"] = "Stored; the analysis starts when the job queue is back."
     return JSONResponse(body, status_code=201)
-
-
-def _release_connection(session: Session) -> None:
-    session.commit()  # whatever the dependencies wrote (nothing half-done is left to a route)
-    session.close()  # loaded rows stay readable, detached
-
-
-def _commit_and_enqueue(session: Session, user: User, rec: Recording) -> bool:
-    """Commit the row, then send its job; False when the broker is down (the row is kept and
-    the workers' sweeper sends it when the broker is back)."""
-    audit.record(session, user=user, action="upload", object_type="recording", object_id=rec.id)
-    session.commit()  # the row exists before the job does
-    sent = jobs.enqueue_analysis(session, recording=rec) is not None
-    session.commit()
-    return sent
 
 
 @router.post("/visits/{visit_id}/recordings")

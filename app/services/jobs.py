@@ -39,7 +39,8 @@ from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from sqlalchemy.orm import Session
 
 from app.config import get_settings
-from app.models import JobMarker, Recording, Status, utcnow
+from app.models import JobMarker, Recording, Status, User, utcnow
+from app.services import audit
 from worker.celery_app import alive_workers, celery_app
 
 log = logging.getLogger(__name__)
@@ -93,6 +94,26 @@ def send_analysis(recording_id: int) -> str:
     """Send one recording's analysis (its row committed); returns the task id. Raises one of
     ``BROKER_ERRORS`` when the broker is unreachable."""
     return _send(ANALYZE, (recording_id,), analysis_queue())
+
+
+def release_connection(session: Session) -> None:
+    """Before a long upload streams: commit what the request's dependencies wrote and give the
+    connection back to the pool (loaded rows stay readable, detached)."""
+    session.commit()
+    session.close()
+
+
+def enqueue_upload(
+    session: Session, *, user: User, recording: Recording, detail: str | None = None
+) -> bool:
+    """Audit and commit a new upload's row, then send its job; False when the broker is down
+    (the row is kept and the workers' sweeper sends it when the broker is back)."""
+    audit.record(session, user=user, action="upload", object_type="recording",
+                 object_id=recording.id, detail=detail)  # fmt: skip
+    session.commit()  # the row (and anything stored beside its video) exists before the job
+    sent = enqueue_analysis(session, recording=recording) is not None
+    session.commit()
+    return sent
 
 
 def enqueue_analysis(session: Session, *, recording: Recording) -> str | None:
