@@ -23,7 +23,7 @@ from app.deps import (
     SessionDep,
     SettingsDep,
 )
-from app.models import ReferenceSet
+from app.models import ReferenceSet, RefStatus
 from app.routes.recordings import receive_upload
 from app.schemas import (
     FormError,
@@ -230,7 +230,15 @@ def reference_build(
     session.commit()  # the row exists before the job does
     if doubtful:
         flash(request, f"Included although in doubt (you ticked them): {detail}.", "error")
-    jobs.enqueue_reference_build(reference_set_id=ref.id)
+    try:
+        jobs.enqueue_reference_build(reference_set_id=ref.id)
+    except jobs.BROKER_ERRORS:
+        # The row and its members stay (nothing is lost); it must not sit "building" forever.
+        ref.status = RefStatus.failed.value
+        ref.error_reason = ("The job queue was unreachable, so the build did not start. Tick "
+                            "the recordings and build again once the queue is back.")  # fmt: skip
+        session.commit()
+        flash(request, ref.error_reason, "error")
     return _back(f"/admin/references/{ref.id}")
 
 

@@ -13,6 +13,7 @@ import math
 import os
 import re
 import secrets
+import time
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +23,9 @@ MAX_SAMPLES = 40_000  # 60 Hz for 10 minutes; BBT takes one
 MAX_BYTES = 4_000_000
 SOURCES = ("devicemotion", "gravitysensor")
 TOKEN = re.compile(r"^[A-Za-z0-9_-]{16,64}$")
+# samples whose video never came (a closed tab, a failed upload) are swept after this; a slow
+# upload of a long video takes minutes, not hours
+PENDING_TTL_S = 6 * 3600
 
 
 class CaptureError(ValueError):
@@ -77,11 +81,23 @@ def store_pending(raw: bytes, *, settings: Settings) -> str:
     doc = parse_samples(raw)
     folder = _pending_dir(settings)
     folder.mkdir(parents=True, exist_ok=True)
+    prune_pending(settings=settings)
     token = secrets.token_urlsafe(18)
     tmp = folder / f"{token}.part"
     tmp.write_text(json.dumps(doc), encoding="utf-8")
     os.replace(tmp, folder / f"{token}.json")
     return token
+
+
+def prune_pending(*, settings: Settings, max_age_s: float = PENDING_TTL_S) -> int:
+    """Delete pending samples (and half-written ones) older than ``max_age_s``; how many."""
+    cutoff = time.time() - max_age_s
+    gone = 0
+    for path in _pending_dir(settings).glob("*.*"):
+        if path.suffix in (".json", ".part") and path.stat().st_mtime < cutoff:
+            path.unlink(missing_ok=True)
+            gone += 1
+    return gone
 
 
 def attach(token: str, video: Path, *, settings: Settings) -> bool:

@@ -83,6 +83,23 @@ def test_capture_page_and_gravity_upload(auth: Any, client: Any, factory: Any) -
     assert client.post(url, content=b"{}").status_code == 403  # CSRF
 
 
+def test_pending_samples_whose_video_never_came_are_swept() -> None:
+    """Samples left by a closed tab expire; fresh ones (a video still uploading) stay."""
+    import os
+    import time
+
+    from app.services import capture
+
+    settings = get_settings()
+    doc = json.dumps({"source": "devicemotion", "samples": [[0, 0.0, 9.8, 0.0, 0]]}).encode()
+    old, fresh = (capture.store_pending(doc, settings=settings) for _ in range(2))
+    folder = settings.media_root / "capture"
+    stale = time.time() - capture.PENDING_TTL_S - 60
+    os.utime(folder / f"{old}.json", (stale, stale))
+    capture.store_pending(doc, settings=settings)  # storing sweeps
+    assert not (folder / f"{old}.json").exists() and (folder / f"{fresh}.json").exists()
+
+
 def test_https_certificate_made_once_with_its_fingerprint(tmp_path: Path) -> None:
     import ssl
 

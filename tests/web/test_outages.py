@@ -178,6 +178,30 @@ def test_upload_while_broker_down_is_kept_and_sent_when_back(
     worker.stop()
 
 
+def test_reference_build_while_broker_down_fails_plainly_and_keeps_members(
+    db: Any, client: Any, auth: Any, tmp_path: Path, own_redis: OwnRedis, use_broker: Any
+) -> None:
+    """Build clicked with the broker down: a page that says so (not a 500), the reference row
+    marked failed with the reason (not "building" forever), its members kept."""
+    from app.models import ReferenceSet
+    from app.services.demo import add_synthetic_healthy
+
+    use_broker(own_redis.url)
+    own_redis.stop()
+    token = auth.login("admin")
+    ids = add_synthetic_healthy(db, out_dir=tmp_path, subjects=2, seed=5, duration_s=22.0)
+    db.commit()
+    t0 = time.monotonic()
+    r = client.post("/admin/references", data={"recording_id": [str(i) for i in ids],
+                    "csrf_token": token}, follow_redirects=True)  # fmt: skip
+    assert r.status_code == 200 and time.monotonic() - t0 < 15
+    assert "job queue was unreachable" in r.text
+    db.expire_all()
+    ref = db.query(ReferenceSet).order_by(ReferenceSet.id.desc()).first()
+    assert ref.status == "failed" and "build again" in (ref.error_reason or "")
+    assert sorted(m.recording_id for m in ref.members) == sorted(ids)
+
+
 def test_sweeper_sends_each_row_once_across_workers(
     db: Any, factory: Any, monkeypatch: pytest.MonkeyPatch
 ) -> None:
