@@ -135,6 +135,7 @@ def run_build(args: argparse.Namespace) -> int:
         ("umap_neighbors", args.umap_neighbors),
         ("umap_min_dist", args.umap_min_dist),
         ("seed", args.seed),
+        ("umap_max_frames", args.umap_max_frames),
     ):
         if value is not None:
             params = replace(params, **{field: value})  # fmt: skip

@@ -47,10 +47,11 @@ def test_round_trip(capsys, synth_dirs, tmp_path) -> None:
     ref = tmp_path / "v1.bbtref"
     code, out, _ = _run(capsys, "reference", "build", "--manifest",
                         str(synth_dirs["healthy"] / "manifest.csv"), "--out", str(ref),
-                        "--version", "cli-v1")  # fmt: skip
+                        "--version", "cli-v1", "--umap-max-frames", "400")  # fmt: skip
     assert code == 0, out
     built = json.loads(out)
     assert built["version"] == "cli-v1" and built["recordings"] == 6 and built["synthetic"]
+    assert built["params"]["umap_max_frames"] == 400 and built["umap_frames"] <= 400
     code, out, _ = _run(capsys, "reference", "show", str(ref))
     assert code == 0 and json.loads(out)["content_hash"] == built["content_hash"]
 
