@@ -22,6 +22,8 @@ import pytest
 
 from tests.conftest import PASSWORD, csrf, fresh_session, reset_settings
 
+from .browser import live_server, page  # noqa: F401  (fixtures of every browser test)
+
 PG_BASE = os.environ.get("BBT_TEST_PG", "postgresql+psycopg://postgres@127.0.0.1:5432/test")
 REDIS = os.environ.get("BBT_TEST_REDIS", "redis://127.0.0.1:6379/13")
 ROOT = Path(__file__).resolve().parents[2]

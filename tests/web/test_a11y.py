@@ -11,9 +11,9 @@ from typing import Any
 
 import pytest
 
+from .browser import ARGS, CHROMIUM
 from .conftest import PASSWORD
 from .report_seed import seed_patient
-from .test_browser import ARGS, CHROMIUM, live_server  # noqa: F401  (a fixture)
 
 pytestmark = [pytest.mark.browser]
 AXE = Path(sys.prefix) / "npm" / "node_modules" / "axe-core" / "axe.min.js"  # install.sh --test
@@ -48,7 +48,7 @@ def serious(page: Any) -> list[str]:
 
 
 def test_pages_have_no_serious_violations(
-    db: Any, auth: Any, live_server: str, axe_page: Any, active_reference: Any,  # noqa: F811
+    db: Any, auth: Any, live_server: str, axe_page: Any, active_reference: Any,
     tmp_path: Path, artifacts_dir: Path,
 ) -> None:  # fmt: skip
     patient = seed_patient(db, tmp_path, severities=(0.6, 0.4), sides=("MI", "LI"))

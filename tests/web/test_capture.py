@@ -23,10 +23,9 @@ from app.config import get_settings
 from app.models import Recording
 from worker.pipeline.calibration.device import gravity_calibration, sidecar_path
 
+from .browser import ARGS, CHROMIUM
 from .conftest import PASSWORD, purge_queues, wait_status
-from .test_browser import ARGS, CHROMIUM, live_server
 
-__all__ = ["live_server"]
 G = 9.80665
 
 

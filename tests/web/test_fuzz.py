@@ -13,9 +13,7 @@ from typing import Any
 import pytest
 
 from tests.conftest import PASSWORD
-from tests.web.test_browser import live_server
 
-__all__ = ["live_server"]
 EXAMPLES = 12
 SKIP = {  # would end the session (or the password) the rest of the run uses
     ("POST", "/logout"),

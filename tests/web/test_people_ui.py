@@ -15,7 +15,6 @@ import pytest
 from tests.pipeline import people_clips as pc
 
 from .conftest import PASSWORD, purge_queues
-from .test_browser import live_server, page  # noqa: F401  (fixtures)
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -32,7 +31,7 @@ def two_people_clip(media_dir: Path, tmp_path: Path) -> Path:
 
 def test_choosing_the_other_person_reruns_for_her(
     web_env: dict[str, str], db: Any, auth: Any, upload: Any, start_worker: Any,
-    live_server: str, page: Any, two_people_clip: Path, artifacts_dir: Path,  # noqa: F811
+    live_server: str, page: Any, two_people_clip: Path, artifacts_dir: Path,
 ) -> None:  # fmt: skip
     from app.models import Recording
     from app.storage import media_path
