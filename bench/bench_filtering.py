@@ -5,8 +5,9 @@
 Prints tables, raw (``filtering.UNFILTERED``) vs filtered (``FilterParams()`` defaults):
 
 1. resting real hands (../shared/media; still stretches: ``still_stretches``, or a shaken still
-   image) -> median frame-to-frame change and per-angle SD pooled over stretches, on the TUNED
-   clips (settings chosen on these) and on HELD-OUT ones, separately;
+   image) -> median frame-to-frame change and per-angle SD pooled over stretches, raw, filtered
+   without the depth-mode check and filtered, on the TUNED clips (settings chosen on these: the
+   cube clip and shaken frames of it) and on HELD-OUT ones, separately;
 2. real arm ranges: elbow and shoulder p5–p95 spreads before/after (not flattened);
 3. synthetic finger closures (0.2 s) and arm cycles (1–2 s) with depth noise matched to the
    real resting noise -> range and peak angular velocity vs the known values (SYNTHETIC);
@@ -55,7 +56,8 @@ TUNED = [
     ("seated_reach_grasp_cube_aruco.mp4", "pipeline", "right"),
     ("seated_reach_grasp_cube_aruco.mp4", "hands", "Left"),
     ("seated_reach_grasp_cube_aruco.mp4", "hands", "Right"),
-]
+] + [(f"seated_reach_grasp_cube_aruco.mp4@{s}", "photo", h) for s in (0.5, 1.5, 2.5, 3.5, 4.5, 5.5)
+     for h in ("Left", "Right")]  # fmt: skip
 HELD_OUT = [
     ("hands_at_table_overshoulder_1080p.mp4", "hands", "Left"),
     ("single_hand_reaching_360p.mp4", "hands", "Left"),
@@ -74,6 +76,12 @@ HELD_OUT_FRESH = [
     ("upper_body_thumbs_up_720p.mp4@6.5", "photo", "Left"),
     ("single_hand_reaching_360p.mp4@6.0", "photo", "Left"),
 ]
+# v1 and v2 were looked at while building the mode check (issue 14, 2026-12-15); these frames
+# were run once, at the end of that work.
+HELD_OUT_V3 = [(f"{c}@{s}", "photo", "Left") for c, s in (
+    ("hands_at_table_overshoulder_1080p.mp4", 0.5), ("hands_at_table_overshoulder_1080p.mp4", 3.0),
+    ("upper_body_thumbs_up_720p.mp4", 2.5), ("upper_body_thumbs_up_720p.mp4", 5.5),
+    ("single_hand_reaching_360p.mp4", 4.0))]  # fmt: skip
 
 
 def _pipeline_pose(clip: str, hand: str):
@@ -186,8 +194,9 @@ def finger_series(data: dict[str, np.ndarray], fp: FilterParams) -> np.ndarray:
 
 def resting(clips: list[tuple[str, str, str]], cache: Path | None, title: str) -> None:
     print(f"\n## Resting real hands, {title}")
-    rows: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {"raw": ([], []),
-                                                                  "filtered": ([], [])}  # fmt: skip
+    variants = {"raw": UNFILTERED, "no-mode": FilterParams(mode_check=False),
+                "filtered": FilterParams()}  # fmt: skip
+    rows: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {k: ([], []) for k in variants}
     n_frames = 0
     for clip, how, hand in clips:
         data = load(clip, how, hand, cache)
@@ -198,7 +207,7 @@ def resting(clips: list[tuple[str, str, str]], cache: Path | None, title: str) -
             runs = still_stretches(data["hand_image"])
         n_frames += sum(b - a for a, b in runs)
         worst = []
-        for name, fp in (("raw", UNFILTERED), ("filtered", FilterParams())):
+        for name, fp in variants.items():
             ang = finger_series(data, fp)
             for a, b in runs:
                 rows[name][0].append(np.abs(np.diff(ang[a:b], axis=0)).ravel())
@@ -206,16 +215,16 @@ def resting(clips: list[tuple[str, str, str]], cache: Path | None, title: str) -
             worst.append(max((np.nanstd(ang[a:b], axis=0).max() for a, b in runs), default=np.nan))
         print(
             f"  {clip} ({how}, {hand}): still stretches {runs}; largest angle SD "
-            f"{worst[0]:.1f} -> {worst[1]:.1f}"
+            f"{worst[0]:.1f} -> {worst[2]:.1f} (no mode check {worst[1]:.1f})"
         )
     if not rows["raw"][1]:
         print("  no still stretch found")
         return
     print(f"  {len(rows['raw'][1])} stretches, {n_frames} frames")
-    print(f"  {'angle':12s} {'SD raw':>7s} {'SD filt':>7s}   (pooled over stretches, degrees)")
+    print(f"  {'angle':12s} {'SD raw':>7s} {'no-mode':>7s} {'SD filt':>7s}   (pooled, degrees)")
     sd = {k: np.sqrt(np.nanmean(np.array(v[1]), axis=0)) for k, v in rows.items()}
     for i, n in enumerate(FINGER_ANGLES):
-        print(f"  {n:12s} {sd['raw'][i]:7.2f} {sd['filtered'][i]:7.2f}")
+        print(f"  {n:12s} {sd['raw'][i]:7.2f} {sd['no-mode'][i]:7.2f} {sd['filtered'][i]:7.2f}")
     for k, v in rows.items():
         print(f"  {k:9s} median frame-to-frame change {np.nanmedian(np.concatenate(v[0])):.2f}°, "
               f"largest angle SD {sd[k].max():.2f}°")  # fmt: skip
@@ -278,12 +287,8 @@ def synthetic_motion(depth_noise_m: float) -> None:
             pk = [np.nanmax(np.abs(g[5:, j] - g[:-5, j])) * FS / 5 for g in got]
             peak_t = np.abs(truth[5:] - truth[:-5]).max() * FS / 5
             err = [np.sqrt(np.nanmean((g[:, j] - truth) ** 2)) for g in got]
-            _row(
-                f"{name} cycle {period:.0f} s",
-                [x / rng_t for x in r],
-                [x / peak_t for x in pk],
-                err,
-            )
+            _row(f"{name} cycle {period:.0f} s", [x / rng_t for x in r], [x / peak_t for x in pk],
+                 err)  # fmt: skip
     # A slow, steady flexion: small 2D steps, the case the 2D stillness gate could mistake.
     for secs in (1.0, 2.0, 4.0):
         base = random_angles(rng)
@@ -298,12 +303,8 @@ def synthetic_motion(depth_noise_m: float) -> None:
         pk = [np.nanmax(np.abs(g[5:, j] - g[:-5, j])) * FS / 5 for g in got]
         pk_t = np.abs(pip[5:] - pip[:-5]).max() * FS / 5
         err = [np.sqrt(np.nanmean((g[:, j] - pip) ** 2)) for g in got]
-        _row(
-            f"index_pip slow 30° in {secs:.0f} s",
-            [x / rng_t for x in r],
-            [x / pk_t for x in pk],
-            err,
-        )
+        _row(f"index_pip slow 30° in {secs:.0f} s", [x / rng_t for x in r], [x / pk_t for x in pk],
+             err)  # fmt: skip
     print(
         "  (range = p0.5–p99.5 over the known range; peak = the fastest change over 5 frames"
         " (0.23 s) over the known one; 100 % = kept)"
@@ -383,10 +384,9 @@ def main() -> None:
     print(f"filter settings: {FilterParams().as_dict()}")
     if MEDIA.is_dir():
         resting(TUNED, args.cache, "TUNED clips (settings chosen on these)")
-        resting(
-            HELD_OUT, args.cache, "HELD-OUT v1 (not tuned on; seen once, then the gate changed)"
-        )
-        resting(HELD_OUT_FRESH, args.cache, "HELD-OUT v2 (other frames, run once at the end)")
+        resting(HELD_OUT, args.cache, "HELD-OUT v1 (not tuned on; seen once, gate changed since)")
+        resting(HELD_OUT_FRESH, args.cache, "HELD-OUT v2 (other frames; seen, mode check after)")
+        resting(HELD_OUT_V3, args.cache, "HELD-OUT v3 (fresh frames, run once at the end)")
         arm_spreads(args.cache)
     else:
         print(f"no media at {MEDIA}: real-clip tables skipped")

@@ -7,6 +7,7 @@ import pytest
 
 from tests.skeletons import build_frame, random_angles
 from worker.pipeline import filtering
+from worker.pipeline import filtering_modes as modes
 from worker.pipeline.filtering import UNFILTERED, FilterParams
 from worker.pipeline.kinematics import ANGLE_NAMES, KinematicsParams, compute_angles
 from worker.pipeline.pose.base import PoseSequence
@@ -170,3 +171,92 @@ def test_settings_round_trip_and_old_summaries_read_as_unfiltered() -> None:
         FilterParams(method="kalman")
     with pytest.raises(ValueError):
         FilterParams(still_cutoff_hz=8.0)
+
+
+def _flipped(seq: PoseSequence, frames: slice, angles: dict[str, float]) -> PoseSequence:
+    """``seq`` whose 3D hand (not its 2D image) shows ``angles`` on ``frames``: a depth mode."""
+    world = seq.hand_world.copy()
+    true = np.median(world[:, 1:], axis=0)  # the resting hand (its depth noise has median 0)
+    world[frames, 1:] += build_frame(angles)[1][1:] - true  # the same noise, other shape
+    return PoseSequence(**{**seq.__dict__, "hand_world": world})
+
+
+def test_a_depth_mode_on_a_still_finger_is_replaced_by_the_dominant_one() -> None:
+    # A resting hand whose 3D index PIP sits 45° away for 20 frames (0.9 s, far longer than
+    # the Hampel window) while its 2D image never moves: the filtered angle stays at the truth.
+    rest = dict(random_angles(np.random.default_rng(9)), index_pip=30.0)
+    seq = hand_sequence([rest] * 88, depth_noise_m=0.0005, seed=3)
+    seq = _flipped(seq, slice(40, 60), dict(rest, index_pip=75.0))
+    raw = compute_angles(seq, 0.0, params=KinematicsParams(filtering=UNFILTERED))
+    assert np.nanmedian(raw.values[40:60, INDEX_PIP]) > 70.0  # the mode is in the input...
+    without = FilterParams(mode_check=False)
+    old = compute_angles(seq, 0.0, params=KinematicsParams(filtering=without))
+    assert np.nanmax(old.values[:, INDEX_PIP]) > 40.0  # ...and the low-pass alone smears it
+    got = compute_angles(seq, 0.0).values[:, INDEX_PIP]
+    assert np.isfinite(got).all()
+    np.testing.assert_allclose(got, 30.0, atol=2.5)
+    assert np.nanstd(got) < 1.0
+
+
+def test_a_real_closing_finger_with_the_same_jump_is_kept() -> None:
+    # The same 45° change for 20 frames, but the finger really closes (its 2D moves too).
+    rest = dict(random_angles(np.random.default_rng(9)), index_pip=30.0)
+    T = 88
+    pip = _closing(T, 38, 0.2, 30.0, 75.0) - _closing(T, 60, 0.2, 0.0, 45.0)
+    seq = hand_sequence([dict(rest, index_pip=float(p)) for p in pip], 0.0005, seed=3)
+    got = compute_angles(seq, 0.0).values[:, INDEX_PIP]
+    np.testing.assert_allclose(np.nanmedian(got[45:58]), 75.0, atol=2.0)
+    assert np.ptp(got) == pytest.approx(45.0, rel=0.10)
+
+
+def test_a_mode_is_only_replaced_where_the_2d_did_not_move() -> None:
+    # reject_modes alone: 3D jumps on frames 20-29 of a still stretch; on frames 20-24 the
+    # 2D moved as much as the 3D (kept), on 25-29 it did not (replaced by the dominant shape).
+    T = 50
+    x = np.zeros((T, 3))
+    x[:, 0] = 0.05 + 1e-4 * np.sin(np.arange(T))  # tiny noise: the steps' scale
+    img = x[:, :2] * 1000.0
+    x[20:30, 2] += 0.02  # 20 mm in depth
+    img[20:25, 1] += 20.0  # ...seen in 2D on the first five
+    out = modes.reject_modes(x, img, np.ones(T, bool), 0.08, 80.0, 4.0, 0.05, 0.25, 9)
+    np.testing.assert_array_equal(out[20:25], x[20:25])
+    np.testing.assert_allclose(out[25:30, 2], 0.0, atol=1e-12)
+    np.testing.assert_array_equal(np.delete(out, np.s_[20:30], 0), np.delete(x, np.s_[20:30], 0))
+    assert (modes.reject_modes(x, img, np.zeros(T, bool), 0.08, 80.0, 4, 0.05, 0.25, 9) == x).all()
+
+
+def test_a_first_sample_outlier_is_rejected_and_a_finger_is_replaced_whole() -> None:
+    x = np.zeros((20, 6))
+    x[:, 3] = 0.01 * np.arange(20)  # a second point moving steadily
+    x[0, :3] = [0.0, 0.0, 5.0]  # the first point of the first frame is off
+    out = filtering.hampel(x, 7, 3.0)
+    # Edge-repeated padding would fill frame 0's window with itself and keep it; mirrored, it
+    # is replaced, and so is its row's other point (by its mirrored window's median, 0.02).
+    np.testing.assert_allclose(out[0], [0.0, 0.0, 0.0, 0.02, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_array_equal(out[1:], x[1:])
+
+
+def test_short_holes_in_a_still_stretch_are_closed_and_long_ones_kept() -> None:
+    m = np.array([0, 1, 1, 0, 0, 1, 0, 0, 0, 1, 0], bool)
+    got = modes.close_holes(m, 2)
+    np.testing.assert_array_equal(got, [0, 1, 1, 1, 1, 1, 0, 0, 0, 1, 0])
+
+
+def test_a_still_stretch_is_not_pinned_to_its_noisy_first_sample() -> None:
+    x = np.full((60, 1), 2.0)
+    x[0] = 10.0  # one bad sample at the track's start
+    own_end = modes.still_lowpass(x, FS, 0.5, True, True, 9)
+    # Spread like any spike (8 × ~2·0.5/22 ≈ 0.4 at most), not held at 10 as odd padding does.
+    assert np.abs(own_end - 2.0).max() < 0.5
+    joined = modes.still_lowpass(x, FS, 0.5, False, True, 9)  # a join: meets the sample there
+    assert joined[0, 0] == pytest.approx(10.0, abs=0.5)
+
+
+def test_settings_stored_before_the_mode_check_read_as_without_it() -> None:
+    new_keys = ("revision", "still_bridge", "mode_check", "mode_sigmas", "mode_floor", "mode_ratio")
+    old = {k: v for k, v in FilterParams().as_dict().items() if k not in new_keys}
+    was = FilterParams(revision=1, mode_check=False, still_bridge=0)
+    assert filtering.settings_from(old) == was == filtering.settings_of({"filtering": old})
+    assert filtering.settings_from(old) != FilterParams()  # such a reference is refused
+    new = FilterParams(mode_sigmas=5.0, still_bridge=1)
+    assert filtering.settings_from(new.as_dict()) == new

@@ -14,7 +14,8 @@ filtering is offline and zero-phase, per tracked segment of each keypoint series
    drift less than a few percent of the palm over ``still_window`` frames, ``still_frames``),
    its 3D keypoints get a much lower cutoff (``still_cutoff_hz``), run on that still stretch
    alone so no movement leaks in. The 2D evidence says nothing moved; what remains in 3D is
-   depth noise.
+   depth noise. Before 1, frames where the 3D finger sits in a second depth mode the image does
+   not see are replaced by the dominant mode (``filtering_modes``, ``mode_check``).
 
 ``depth_doubts`` marks fingers whose 3D model contradicts the 2D image (a bone pointing the other
 way in the image, a projected length that does not fit, a bone length jumping): their angles are
@@ -24,6 +25,7 @@ in every reference).
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 from typing import Any
@@ -31,6 +33,7 @@ from typing import Any
 import numpy as np
 from scipy.signal import butter, filtfilt
 
+from worker.pipeline.filtering_modes import close_holes, reject_modes, runs, still_lowpass
 from worker.pipeline.pose.base import HAND_JOINTS
 
 # Joints of each finger in HAND_JOINTS order (the wrist, 0, is the hand's origin).
@@ -52,6 +55,8 @@ class FilterParams:
 
     Attributes:
         method: "gated-butterworth" or "none" (raw per-frame angles).
+        revision: the filter code's (1: before the mode check, bridged holes and the still
+            stretches' edge handling), so frames from other code are never compared.
         cutoff_hz: Butterworth cutoff everywhere (keeps a 0.2 s finger closure's peak speed).
         order: Butterworth order (filtfilt doubles it, zero phase).
         still_cutoff_hz: cutoff on stretches where the 2D finger is static.
@@ -61,6 +66,8 @@ class FilterParams:
         still_drift: ... and its drift across the window at most this fraction, or
             ``still_drift_px`` pixels where that is more (``still_frames``).
         still_drift_px: see still_drift.
+        still_bridge: holes of at most this many frames in a still stretch are closed: a real
+            movement makes about ``still_window`` centred windows move, one 2D glitch only 1-2.
         hampel_window: frames in the outlier window (odd); hampel_sigmas: robust SDs allowed.
         max_gap: longest run of missing frames bridged inside a track, frames.
         depth_check: mark fingers whose 3D disagrees with the 2D (``depth_doubts``).
@@ -68,9 +75,14 @@ class FilterParams:
             this fraction is doubtful.
         min_judged: a bone's direction is compared between 2D and 3D only where it is at least
             this many palm lengths long in both (shorter = pointing at the camera).
+        mode_check: on still 2D stretches, replace frames whose 3D finger sits in a second
+            depth mode the image does not see (``filtering_modes.reject_modes``), before 1.
+        mode_sigmas, mode_floor, mode_ratio: its thresholds (3D distance in median 3D steps,
+            and in palm lengths; the 2D/3D distance ratio under which the 2D did not move).
     """
 
     method: str = "gated-butterworth"
+    revision: int = 2
     cutoff_hz: float = 6.0
     order: int = 4
     still_cutoff_hz: float = 0.5
@@ -78,12 +90,17 @@ class FilterParams:
     still_tolerance: float = 0.05
     still_drift: float = 0.02
     still_drift_px: float = 2.0
+    still_bridge: int = 2
     hampel_window: int = 7
     hampel_sigmas: float = 3.0
     max_gap: int = 3
     depth_check: bool = True
     max_bone_change: float = 0.5
     min_judged: float = 0.3
+    mode_check: bool = True
+    mode_sigmas: float = 4.0
+    mode_floor: float = 0.05
+    mode_ratio: float = 0.25
 
     def __post_init__(self) -> None:
         if self.method not in ("gated-butterworth", "none"):
@@ -104,7 +121,9 @@ def settings_from(block: Mapping[str, Any]) -> FilterParams:
     """The FilterParams in a settings dict or a summary.json "filtering" block (other keys,
     such as "noise_deg", ignored)."""
     names = {f.name for f in fields(FilterParams)}
-    return FilterParams(**{k: v for k, v in block.items() if k in names})
+    # Settings stored before revision 2 were computed without its additions.
+    old = {} if "revision" in block else {"revision": 1, "mode_check": False, "still_bridge": 0}
+    return FilterParams(**{**old, **{k: v for k, v in block.items() if k in names}})
 
 
 def settings_of(summary: Mapping[str, Any]) -> FilterParams:
@@ -131,20 +150,20 @@ def segments(ok: np.ndarray, max_gap: int) -> list[tuple[int, int]]:
 
 
 def hampel(x: np.ndarray, window: int, sigmas: float, dim: int = 3) -> np.ndarray:
-    """Replace outlying points of ``x`` (T, J·dim) by their window's median point.
+    """Replace outlying rows of ``x`` (T, J·dim) by their window's median points.
 
-    Each point (``dim`` consecutive columns) is judged as a whole, so a point is never half
-    replaced: an outlier lies further than ``sigmas`` robust SDs from its window's median point.
+    Each point (``dim`` consecutive columns) is judged as a whole: an outlier lies further than
+    ``sigmas`` robust SDs from its window's median point. A row with an outlying point is
+    replaced whole, so a finger's shape is never half replaced (its angles would be garbage).
     The robust SD is the window's own (1.4826 × median distance to the median point), floored
     at the series' median of it: a video that repeats frames makes a window's own ~0.
     NaN rows are ignored and stay NaN.
     """
-    import warnings
-
     T = len(x)
     pts = x.reshape(T, -1, dim)
     half = window // 2
-    pad = np.pad(pts, ((half, half), (0, 0), (0, 0)), mode="edge")
+    # Mirrored, not repeated: an edge sample repeated fills its own window, never rejected.
+    pad = np.pad(pts, ((half, half), (0, 0), (0, 0)), mode="reflect" if half < T else "edge")
     win = np.lib.stride_tricks.sliding_window_view(pad, window, axis=0)  # (T, J, dim, window)
     median = np.median if np.isfinite(x).all() else np.nanmedian  # the first is ~10× faster
     with warnings.catch_warnings():
@@ -154,6 +173,7 @@ def hampel(x: np.ndarray, window: int, sigmas: float, dim: int = 3) -> np.ndarra
         local = 1.4826 * median(spread, axis=-1)  # (T, J)
         scale = np.maximum(local, np.nanmedian(local, axis=0))
     bad = np.linalg.norm(pts - med, axis=-1) > sigmas * np.maximum(scale, 1e-12)
+    bad = bad.any(axis=1)
     out = pts.copy()
     out[bad] = med[bad]
     return out.reshape(x.shape)
@@ -231,12 +251,11 @@ def still_frames(
         moved <= np.maximum(drift_tol * size, max(drift_px, noise_drift))
     )
     out[half : T - half] = calm & (size > 0)  # NaN anywhere in a window compares False
+    # The first and last half window of a tracked stretch lie in its first and last window.
+    for a, b in segments(np.isfinite(rel).all(axis=(1, 2)), 0):
+        if b - a >= window:
+            out[a : a + half], out[b - half : b] = out[a + half], out[b - half - 1]
     return out
-
-
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(np.int8), 0]))
-    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
 
 
 def smooth(
@@ -265,13 +284,16 @@ def smooth(
         seg = hampel(seg, params.hampel_window, params.hampel_sigmas)
         y = lowpass(seg, fs, params.cutoff_hz, params.order)
         if still is not None:
-            for s, e in _runs(still[a:b]):
+            for s, e in runs(still[a:b]):
                 if e - s < params.still_window:
                     continue
-                slow = lowpass(seg[s:e], fs, params.still_cutoff_hz, 2)
-                # Ease in and out over half a window, so the joins do not jump.
-                w = np.minimum(1.0, np.minimum(np.arange(1, e - s + 1), np.arange(e - s, 0, -1))
-                               / (ramp + 1))[:, None]  # fmt: skip
+                slow = still_lowpass(seg[s:e], fs, params.still_cutoff_hz, s == 0, e == b - a,
+                                     params.still_window)  # fmt: skip
+                # Ease in and out over half a window, so the joins do not jump (none at the
+                # track's own ends: nothing to join).
+                up = np.arange(1, e - s + 1) + (ramp if s == 0 else 0)
+                down = np.arange(e - s, 0, -1) + (ramp if e == b - a else 0)
+                w = np.minimum(1.0, np.minimum(up, down) / (ramp + 1))[:, None]
                 y[s:e] = w * slow + (1 - w) * y[s:e]
         out[a:b] = y
     out[~ok] = np.nan
@@ -292,16 +314,27 @@ def filter_hand(
     rel = hand - hand[:, :1]
     out = np.zeros_like(rel)
     out[~ok] = np.nan
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # no frame tracked: NaN palms
+        palm3 = float(np.nanmedian(np.linalg.norm(rel[ok, 9], axis=-1)))
+        palm2 = float(np.nanmedian(np.linalg.norm(image[ok, 9] - image[ok, 0], axis=-1)))
     for joints in FINGER_JOINTS.values():
-        still = still_frames(
-            image,
-            joints,
-            params.still_window,
-            params.still_tolerance,
-            params.still_drift,
-            params.still_drift_px,
-        )
+        still = close_holes(still_frames(image, joints, params.still_window, params.still_tolerance,
+                                         params.still_drift, params.still_drift_px),
+                            params.still_bridge)  # fmt: skip
         flat = rel[:, list(joints)].reshape(len(rel), -1)
+        if params.mode_check:
+            flat = reject_modes(
+                np.where(ok[:, None], flat, np.nan),
+                (image[:, list(joints)] - image[:, :1]).reshape(len(rel), -1),
+                still,
+                palm3,
+                palm2,
+                params.mode_sigmas,
+                params.mode_floor,
+                params.mode_ratio,
+                params.still_window,
+            )
         out[:, list(joints)] = smooth(flat, ok, fs, params, still).reshape(len(rel), -1, 3)
     return out
 
@@ -320,8 +353,6 @@ def depth_doubts(hand: np.ndarray, image: np.ndarray, params: FilterParams) -> n
         or (b) has a 3D length more than ``max_bone_change`` away from its median over the
         recording (the model's depth for it jumped).
     """
-    import warnings
-
     T = len(hand)
     out = np.zeros((T, len(FINGER_BONES)), dtype=bool)
     if T == 0:
