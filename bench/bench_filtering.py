@@ -6,9 +6,10 @@ Prints tables, raw (``filtering.UNFILTERED``) vs filtered (``FilterParams()`` de
 
 1. resting real hands (../shared/media; still stretches: ``still_stretches``, or a shaken still
    image) -> median frame-to-frame change and per-angle SD pooled over stretches, raw, filtered
-   without the depth-mode check and filtered, on the TUNED clips (settings chosen on these: the
-   cube clip and shaken frames of it) and on HELD-OUT ones, separately;
-2. real arm ranges: elbow and shoulder p5–p95 spreads before/after (not flattened);
+   as in revision 2 (no track-start check) and filtered, on the TUNED clips (settings chosen on
+   these: the cube clip and shaken frames of it) and on HELD-OUT ones, separately;
+2. real arm ranges: elbow and shoulder p5–p95 spreads before/after (not flattened), and the
+   wrist's median frame-to-frame change (a hand fit alternating frame by frame shows there);
 3. synthetic finger closures (0.2 s) and arm cycles (1–2 s) with depth noise matched to the
    real resting noise -> range and peak angular velocity vs the known values (SYNTHETIC);
 4. the score: held-out synthetic healthy subjects and impaired variants against references
@@ -64,10 +65,9 @@ HELD_OUT = [
     ("upper_body_thumbs_up_720p.mp4", "hands", "Left"),
     ("upper_body_thumbs_up_720p.mp4", "pipeline", "right"),
     ("desk_box_resting_hands.png", "photo", "Left"),
-    ("hands_at_table_overshoulder_1080p.mp4@1.0", "photo", "Left"),
-    ("upper_body_thumbs_up_720p.mp4@4.0", "photo", "Left"),
-    ("single_hand_reaching_360p.mp4@2.0", "photo", "Left"),
-]
+] + [(f"{c}@{s}", "photo", "Left") for c, s in (
+    ("hands_at_table_overshoulder_1080p.mp4", 1.0), ("upper_body_thumbs_up_720p.mp4", 4.0),
+    ("single_hand_reaching_360p.mp4", 2.0))]  # fmt: skip
 # HELD_OUT was looked at once with an earlier stillness gate, which was then changed, so it is
 # no longer untouched; these other frames were run only once, at the end, for the report.
 HELD_OUT_FRESH = [
@@ -76,8 +76,8 @@ HELD_OUT_FRESH = [
     ("upper_body_thumbs_up_720p.mp4@6.5", "photo", "Left"),
     ("single_hand_reaching_360p.mp4@6.0", "photo", "Left"),
 ]
-# v1 and v2 were looked at while building the mode check (issue 14, 2026-12-15); these frames
-# were run once, at the end of that work.
+# v1 and v2 were looked at while building the mode check; these frames were run once at its end,
+# then after the track-start check (chosen on TUNED; its example came from v3: no longer fresh).
 HELD_OUT_V3 = [(f"{c}@{s}", "photo", "Left") for c, s in (
     ("hands_at_table_overshoulder_1080p.mp4", 0.5), ("hands_at_table_overshoulder_1080p.mp4", 3.0),
     ("upper_body_thumbs_up_720p.mp4", 2.5), ("upper_body_thumbs_up_720p.mp4", 5.5),
@@ -89,8 +89,7 @@ def _pipeline_pose(clip: str, hand: str):
 
     params = analysis.AnalysisParams()
     info = video.probe(MEDIA / clip, params.video)
-    seq, _, _ = analysis.estimate_poses(MEDIA / clip, info, hand, params)  # type: ignore[arg-type]
-    return seq
+    return analysis.estimate_poses(MEDIA / clip, info, hand, params)[0]  # type: ignore[arg-type]
 
 
 def _hands(frames: Iterator[tuple[np.ndarray, float]], label: str) -> dict[str, np.ndarray]:
@@ -173,8 +172,7 @@ def still_stretches(
         w = image[t : t + window]
         if np.isfinite(w).all() and np.sqrt(w.var(axis=0).sum(axis=1)).max() <= tol * palm:
             m[t : t + window] = True
-    edges = np.flatnonzero(np.diff(np.r_[0, m.astype(int), 0]))
-    return [(a, b) for a, b in zip(edges[::2], edges[1::2], strict=True) if b - a >= FS]
+    return [(a, b) for a, b in filtering.segments(m, 0) if b - a >= FS]
 
 
 def finger_series(data: dict[str, np.ndarray], fp: FilterParams) -> np.ndarray:
@@ -194,7 +192,7 @@ def finger_series(data: dict[str, np.ndarray], fp: FilterParams) -> np.ndarray:
 
 def resting(clips: list[tuple[str, str, str]], cache: Path | None, title: str) -> None:
     print(f"\n## Resting real hands, {title}")
-    variants = {"raw": UNFILTERED, "no-mode": FilterParams(mode_check=False),
+    variants = {"raw": UNFILTERED, "rev2": FilterParams(revision=2, settle_check=False),
                 "filtered": FilterParams()}  # fmt: skip
     rows: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {k: ([], []) for k in variants}
     n_frames = 0
@@ -215,16 +213,16 @@ def resting(clips: list[tuple[str, str, str]], cache: Path | None, title: str) -
             worst.append(max((np.nanstd(ang[a:b], axis=0).max() for a, b in runs), default=np.nan))
         print(
             f"  {clip} ({how}, {hand}): still stretches {runs}; largest angle SD "
-            f"{worst[0]:.1f} -> {worst[2]:.1f} (no mode check {worst[1]:.1f})"
+            f"{worst[0]:.1f} -> {worst[2]:.1f} (revision 2 {worst[1]:.1f})"
         )
     if not rows["raw"][1]:
         print("  no still stretch found")
         return
     print(f"  {len(rows['raw'][1])} stretches, {n_frames} frames")
-    print(f"  {'angle':12s} {'SD raw':>7s} {'no-mode':>7s} {'SD filt':>7s}   (pooled, degrees)")
+    print(f"  {'angle':12s} {'SD raw':>7s} {'rev2':>7s} {'SD filt':>7s}   (pooled, degrees)")
     sd = {k: np.sqrt(np.nanmean(np.array(v[1]), axis=0)) for k, v in rows.items()}
     for i, n in enumerate(FINGER_ANGLES):
-        print(f"  {n:12s} {sd['raw'][i]:7.2f} {sd['no-mode'][i]:7.2f} {sd['filtered'][i]:7.2f}")
+        print(f"  {n:12s} {sd['raw'][i]:7.2f} {sd['rev2'][i]:7.2f} {sd['filtered'][i]:7.2f}")
     for k, v in rows.items():
         print(f"  {k:9s} median frame-to-frame change {np.nanmedian(np.concatenate(v[0])):.2f}°, "
               f"largest angle SD {sd[k].max():.2f}°")  # fmt: skip
@@ -244,9 +242,12 @@ def arm_spreads(cache: Path | None) -> None:
         both = got[0].valid & got[1].valid  # the same frames before and after
         out = [{n: np.ptp(np.percentile(a.values[both, ANGLE_NAMES.index(n)], [5, 95]))
                 for n in ("shoulder", "elbow", "wrist")} for a in got]  # fmt: skip
+        step = [np.nanmedian(np.abs(np.diff(a.values[both, ANGLE_NAMES.index("wrist")])))
+                for a in got]  # fmt: skip
         print(f"  {clip} {hand} ({both.sum()} frames valid in both; filtered valid "
               f"{got[1].valid.sum()}, raw {got[0].valid.sum()}): " + ", ".join(
-              f"{n} {out[0][n]:.1f} -> {out[1][n]:.1f}" for n in out[0]))  # fmt: skip
+              f"{n} {out[0][n]:.1f} -> {out[1][n]:.1f}" for n in out[0])
+              + f"; wrist step {step[0]:.1f} -> {step[1]:.1f}")  # fmt: skip
 
 
 def _row(label: str, rng: list[float], peak: list[float], err: list[float]) -> None:
@@ -282,7 +283,7 @@ def synthetic_motion(depth_noise_m: float) -> None:
                for fp in (UNFILTERED, FilterParams())]  # fmt: skip
         for name, truth in (("index_pip", pip), ("elbow", elbow), ("shoulder", shoulder)):
             j = ANGLE_NAMES.index(name)
-            rng_t, peak_t = np.ptp(truth), np.abs(np.diff(truth)).max() * FS
+            rng_t = np.ptp(truth)
             r = [np.nanpercentile(g[:, j], 99.5) - np.nanpercentile(g[:, j], 0.5) for g in got]
             pk = [np.nanmax(np.abs(g[5:, j] - g[:-5, j])) * FS / 5 for g in got]
             peak_t = np.abs(truth[5:] - truth[:-5]).max() * FS / 5
@@ -386,11 +387,9 @@ def main() -> None:
         resting(TUNED, args.cache, "TUNED clips (settings chosen on these)")
         resting(HELD_OUT, args.cache, "HELD-OUT v1 (not tuned on; seen once, gate changed since)")
         resting(HELD_OUT_FRESH, args.cache, "HELD-OUT v2 (other frames; seen, mode check after)")
-        resting(HELD_OUT_V3, args.cache, "HELD-OUT v3 (fresh frames, run once at the end)")
+        resting(HELD_OUT_V3, args.cache, "HELD-OUT v3 (other frames; run twice, see above)")
         arm_spreads(args.cache)
-    else:
-        print(f"no media at {MEDIA}: real-clip tables skipped")
-    synthetic_motion(matched_noise())
+    synthetic_motion(matched_noise())  # (no media: the real-clip tables are skipped)
     if not args.no_score:
         scores()
     timing()

@@ -7,6 +7,7 @@ import pytest
 
 from tests.skeletons import build_frame, random_angles
 from worker.pipeline import filtering
+from worker.pipeline import filtering_checks as checks
 from worker.pipeline import filtering_modes as modes
 from worker.pipeline.filtering import UNFILTERED, FilterParams
 from worker.pipeline.kinematics import ANGLE_NAMES, KinematicsParams, compute_angles
@@ -253,10 +254,75 @@ def test_a_still_stretch_is_not_pinned_to_its_noisy_first_sample() -> None:
 
 
 def test_settings_stored_before_the_mode_check_read_as_without_it() -> None:
+    settle_keys = ("settle_check", "settle_tolerance", "settle_frames", "settle_window")
     new_keys = ("revision", "still_bridge", "mode_check", "mode_sigmas", "mode_floor", "mode_ratio")
-    old = {k: v for k, v in FilterParams().as_dict().items() if k not in new_keys}
-    was = FilterParams(revision=1, mode_check=False, still_bridge=0)
+    old = {k: v for k, v in FilterParams().as_dict().items() if k not in new_keys + settle_keys}
+    was = FilterParams(revision=1, mode_check=False, still_bridge=0, settle_check=False)
     assert filtering.settings_from(old) == was == filtering.settings_of({"filtering": old})
     assert filtering.settings_from(old) != FilterParams()  # such a reference is refused
-    new = FilterParams(mode_sigmas=5.0, still_bridge=1)
+    new = FilterParams(mode_sigmas=5.0, still_bridge=1, settle_frames=3)
     assert filtering.settings_from(new.as_dict()) == new
+    # Revision 2 (the mode check, no track-start check) reads as such, and is refused too.
+    rev2 = {**old, "revision": 2, "mode_check": True, "still_bridge": 2}
+    assert filtering.settings_from(rev2) == FilterParams(revision=2, settle_check=False)
+    assert filtering.settings_from(rev2) != FilterParams()
+
+
+LITTLE_PIP = ANGLE_NAMES.index("little_pip")
+
+
+def _settling_hand(restart: int | None = None) -> tuple[PoseSequence, dict[str, float]]:
+    """A resting hand (little PIP 30°) whose track starts with MediaPipe's fit converging: the
+    little finger's 2D and 3D shown at 75, 66, 57, 48, 39° on its first 5 frames, then at rest;
+    optionally the track is lost for 5 frames at ``restart`` and settles the same way again."""
+    rest = dict(random_angles(np.random.default_rng(12)), little_pip=30.0)
+    pip = np.full(88, 30.0)
+    starts = [0] if restart is None else [0, restart + 5]
+    for s in starts:
+        pip[s : s + 5] = [75.0, 66.0, 57.0, 48.0, 39.0]
+    seq = hand_sequence([dict(rest, little_pip=float(p)) for p in pip], 0.0005, seed=4)
+    if restart is not None:
+        lost = slice(restart, restart + 5)
+        seq.hand_world[lost] = np.nan
+        seq.hand_image[lost] = np.nan
+        seq.hand_score[lost] = 0.0
+    return seq, rest
+
+
+@pytest.mark.parametrize("restart", [None, 40])
+def test_a_track_start_still_settling_takes_its_settled_shape(restart: int | None) -> None:
+    seq, _ = _settling_hand(restart)
+    before = compute_angles(
+        seq, 0.0, params=KinematicsParams(filtering=FilterParams(settle_check=False))
+    )
+    assert before.values[0, LITTLE_PIP] > 50.0  # without the check the settling is read
+    got = compute_angles(seq, 0.0)
+    frames = got.valid if restart is None else np.r_[0:restart, restart + 5 : 88]
+    np.testing.assert_allclose(got.values[frames, LITTLE_PIP], 30.0, atol=2.0)
+    # Only fingers whose fit converged are touched, and no frame is lost for it.
+    np.testing.assert_allclose(got.values[:, :9], before.values[:, :9], atol=1e-9, equal_nan=True)
+    np.testing.assert_array_equal(got.valid, before.valid)
+    assert got.valid.sum() == 88 - (0 if restart is None else 5)
+
+
+def test_settling_is_only_looked_for_at_a_track_start() -> None:
+    image = np.zeros((30, 21, 2))
+    image[:, 9] = [0.0, 100.0]  # palm length 100 px
+    image[:, 20] = [50.0, 200.0]
+    image[:3, 20] += 30.0  # frames 0-2: 0.42 palm lengths away from where the finger stays
+    image[15:18, 20] += 30.0  # the same in the middle of the track: a movement, never settling
+    ok = np.ones(30, bool)
+    little = filtering.FINGER_JOINTS["little"]
+    got = checks.settling(image, ok, little, 0.05, 5, 9)
+    np.testing.assert_array_equal(np.flatnonzero(got), [0, 1, 2])
+    assert not checks.settling(image, ok, little, 0.05, 2, 9)[2]  # at most `longest` frames
+    ok[15] = False  # the track restarts at 16: its first frames, 16-17, are settling
+    got2 = checks.settling(image, ok, little, 0.05, 5, 9)
+    assert np.flatnonzero(got2).tolist() == [0, 1, 2, 16, 17]
+    # Held only where the finger is still once settled.
+    still = np.ones(30, bool)
+    np.testing.assert_array_equal(checks.still_after(got, still), got)
+    still[3] = False
+    assert not checks.still_after(got, still).any()
+    y = np.arange(30.0)[:, None]
+    np.testing.assert_array_equal(checks.hold_back(y, got)[:4, 0], [3.0, 3.0, 3.0, 3.0])

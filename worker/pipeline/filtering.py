@@ -17,10 +17,15 @@ filtering is offline and zero-phase, per tracked segment of each keypoint series
    depth noise. Before 1, frames where the 3D finger sits in a second depth mode the image does
    not see are replaced by the dominant mode (``filtering_modes``, ``mode_check``).
 
-``depth_doubts`` marks fingers whose 3D model contradicts the 2D image (a bone pointing the other
-way in the image, a projected length that does not fit, a bone length jumping): their angles are
-not scored on that frame. Settings live in ``FilterParams`` (written to summary.json and stored
-in every reference).
+Before all that, a finger's first frames after its track (re)starts, while MediaPipe's 2D fit
+still converges, are left out of the filter and take the finger's first settled shape where the
+finger is still once settled (``filtering_checks.settling``, ``settle_check``); a frame's
+validity never changes for it.
+
+``depth_doubts`` (``filtering_checks``) marks fingers whose 3D model contradicts the 2D image
+(a bone pointing the other way in the image, a projected length that does not fit, a bone
+length jumping): their angles are not scored on that frame. Settings live in ``FilterParams``
+(written to summary.json and stored in every reference).
 """
 
 from __future__ import annotations
@@ -33,20 +38,9 @@ from typing import Any
 import numpy as np
 from scipy.signal import butter, filtfilt
 
+from worker.pipeline import filtering_checks as checks
+from worker.pipeline.filtering_checks import FINGER_JOINTS
 from worker.pipeline.filtering_modes import close_holes, reject_modes, runs, still_lowpass
-from worker.pipeline.pose.base import HAND_JOINTS
-
-# Joints of each finger in HAND_JOINTS order (the wrist, 0, is the hand's origin).
-FINGER_JOINTS: dict[str, tuple[int, ...]] = {
-    finger: tuple(i for i, name in enumerate(HAND_JOINTS) if name.startswith(finger + "_"))
-    for finger in ("thumb", "index", "middle", "ring", "little")
-}
-# Bones checked against the 2D image, per finger: (parent, child) joint pairs.
-FINGER_BONES: dict[str, tuple[tuple[int, int], ...]] = {
-    f: tuple(zip((0, *j[:-1]) if f != "thumb" else j[:-1], j[1:] if f == "thumb" else j,
-                 strict=True))
-    for f, j in FINGER_JOINTS.items()
-}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -56,7 +50,8 @@ class FilterParams:
     Attributes:
         method: "gated-butterworth" or "none" (raw per-frame angles).
         revision: the filter code's (1: before the mode check, bridged holes and the still
-            stretches' edge handling), so frames from other code are never compared.
+            stretches' edge handling; 2: before the track-start check), so frames from other
+            code are never compared.
         cutoff_hz: Butterworth cutoff everywhere (keeps a 0.2 s finger closure's peak speed).
         order: Butterworth order (filtfilt doubles it, zero phase).
         still_cutoff_hz: cutoff on stretches where the 2D finger is static.
@@ -79,10 +74,14 @@ class FilterParams:
             depth mode the image does not see (``filtering_modes.reject_modes``), before 1.
         mode_sigmas, mode_floor, mode_ratio: its thresholds (3D distance in median 3D steps,
             and in palm lengths; the 2D/3D distance ratio under which the 2D did not move).
+        settle_check: replace a finger's first frames after its track (re)starts while its 2D
+            fit still converges (``filtering_checks.settling``) by its first settled shape,
+            where the finger is still once settled; settle_tolerance (palm lengths),
+            settle_frames (at most, per track), settle_window (frames after): its thresholds.
     """
 
     method: str = "gated-butterworth"
-    revision: int = 2
+    revision: int = 3
     cutoff_hz: float = 6.0
     order: int = 4
     still_cutoff_hz: float = 0.5
@@ -101,6 +100,10 @@ class FilterParams:
     mode_sigmas: float = 4.0
     mode_floor: float = 0.05
     mode_ratio: float = 0.25
+    settle_check: bool = True
+    settle_tolerance: float = 0.05
+    settle_frames: int = 5
+    settle_window: int = 9
 
     def __post_init__(self) -> None:
         if self.method not in ("gated-butterworth", "none"):
@@ -121,8 +124,10 @@ def settings_from(block: Mapping[str, Any]) -> FilterParams:
     """The FilterParams in a settings dict or a summary.json "filtering" block (other keys,
     such as "noise_deg", ignored)."""
     names = {f.name for f in fields(FilterParams)}
-    # Settings stored before revision 2 were computed without its additions.
+    # Settings stored before a revision were computed without its additions.
     old = {} if "revision" in block else {"revision": 1, "mode_check": False, "still_bridge": 0}
+    if block.get("revision", 1) < 3:
+        old["settle_check"] = False
     return FilterParams(**{**old, **{k: v for k, v in block.items() if k in names}})
 
 
@@ -319,14 +324,22 @@ def filter_hand(
         palm3 = float(np.nanmedian(np.linalg.norm(rel[ok, 9], axis=-1)))
         palm2 = float(np.nanmedian(np.linalg.norm(image[ok, 9] - image[ok, 0], axis=-1)))
     for joints in FINGER_JOINTS.values():
-        still = close_holes(still_frames(image, joints, params.still_window, params.still_tolerance,
+        img, hold = image, np.zeros(len(rel), dtype=bool)
+        if params.settle_check:
+            settle = checks.settling(image, ok, joints, params.settle_tolerance,
+                                     params.settle_frames, params.settle_window)  # fmt: skip
+            img = np.where(settle[:, None, None], np.nan, image)  # still once settled
+        still = close_holes(still_frames(img, joints, params.still_window, params.still_tolerance,
                                          params.still_drift, params.still_drift_px),
                             params.still_bridge)  # fmt: skip
+        if params.settle_check:
+            hold = checks.still_after(settle, still & ok)
+        use = ok & ~hold  # settling frames do not enter the filter; they take its settled shape
         flat = rel[:, list(joints)].reshape(len(rel), -1)
         if params.mode_check:
             flat = reject_modes(
-                np.where(ok[:, None], flat, np.nan),
-                (image[:, list(joints)] - image[:, :1]).reshape(len(rel), -1),
+                np.where(use[:, None], flat, np.nan),
+                (img[:, list(joints)] - img[:, :1]).reshape(len(rel), -1),
                 still,
                 palm3,
                 palm2,
@@ -335,43 +348,15 @@ def filter_hand(
                 params.mode_ratio,
                 params.still_window,
             )
-        out[:, list(joints)] = smooth(flat, ok, fs, params, still).reshape(len(rel), -1, 3)
+        y = checks.hold_back(smooth(flat, use, fs, params, still), hold)
+        out[:, list(joints)] = y.reshape(len(rel), -1, 3)
     return out
 
 
 def depth_doubts(hand: np.ndarray, image: np.ndarray, params: FilterParams) -> np.ndarray:
-    """Fingers whose 3D model disagrees with the 2D image, per frame.
-
-    Args:
-        hand: (T, 21, 3) metres, camera-aligned axes (x right, y down, as the image);
-            image: (T, 21, 2) px.
-
-    Returns:
-        (T, 5) bool in FINGER_JOINTS order: True = doubtful. A finger is doubtful when one of
-        its bones (a) points the other way in the image than its 3D model's projection does
-        (both at least ``min_judged`` palm lengths long, so neither is pointing at the camera),
-        or (b) has a 3D length more than ``max_bone_change`` away from its median over the
-        recording (the model's depth for it jumped).
-    """
-    T = len(hand)
-    out = np.zeros((T, len(FINGER_BONES)), dtype=bool)
-    if T == 0:
-        return out
-    with np.errstate(all="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # frames without a hand: all NaN
-        palm3 = np.linalg.norm(hand[:, 9] - hand[:, 0], axis=-1)
-        palm2 = np.linalg.norm(image[:, 9] - image[:, 0], axis=-1)
-        for f, bones in enumerate(FINGER_BONES.values()):
-            for p, c in bones:
-                v3 = (hand[:, c] - hand[:, p])[:, :2]
-                v2 = image[:, c] - image[:, p]
-                n3, n2 = np.linalg.norm(v3, axis=-1), np.linalg.norm(v2, axis=-1)
-                judged = (n3 > params.min_judged * palm3) & (n2 > params.min_judged * palm2)
-                flipped = judged & ((v3 * v2).sum(-1) < 0)
-                length = np.linalg.norm(hand[:, c] - hand[:, p], axis=-1)
-                jump = np.abs(length / np.nanmedian(length) - 1) > params.max_bone_change
-                out[:, f] |= flipped | (jump & np.isfinite(length))
-    return out
+    """(T, 5) bool, fingers (FINGER_JOINTS order) whose 3D model, hand (T, 21, 3) m, disagrees
+    with the 2D image (T, 21, 2) px: ``filtering_checks.depth_doubts``."""
+    return checks.depth_doubts(hand, image, params.min_judged, params.max_bone_change)
 
 
 def noise_deg(raw: np.ndarray, filtered: np.ndarray, names: tuple[str, ...]) -> dict[str, float]:
