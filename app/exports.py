@@ -13,10 +13,14 @@ from typing import Any
 import numpy as np
 
 from worker.pipeline.kinematics import ANGLE_NAMES
+from worker.pipeline.movement import PHASES
 
+# then the movement measures (``report_movement.measures``): blocks the video counted, median
+# cycle time (s) and SPARC, the deviation score per phase, the median duration per phase (s)
 REPORT_COLUMNS = (
     "visit_date", "fma_ue", "recording_id", "hand", "side", "blocks", "status", "score",
-    "score_change", "change_vs_noise", "reference",
+    "score_change", "change_vs_noise", "reference", "transports", "cycle_s", "sparc",
+    *(f"score_{p}" for p in PHASES), *(f"{p}_s" for p in PHASES),
 )  # fmt: skip
 
 

@@ -46,7 +46,7 @@ def patient_report_csv(session: SessionDep, user: CurrentUser, patient: PatientD
     audit.record(session, user=user, action="download", object_type="report",
                  object_id=patient.id, detail="report.csv")  # fmt: skip
     session.commit()
-    ctx = report.patient_report(session, patient=patient)
+    ctx = report.patient_report(session, patient=patient, figures=False)
     text = exports.report_csv(report.report_rows_for_csv(ctx["rows"]))
     name = f"report-{patient.code}.csv".replace('"', "")
     headers = {"Content-Disposition": f'attachment; filename="{name}"'}

@@ -15,16 +15,15 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session, selectinload
 
-from app import figures, norms, report_figures, score_meaning
+from app import figures, norms, report_figures, score_meaning, storage
 from app.angle_labels import ARM, FINGERS, LABELS, meaning
 from app.models import Patient, Recording, ReferenceSet, Score, Status, Visit
 from app.score_meaning import HealthyRange
 from app.services import artifact_cache as cache
-from app.services import report_movement
-from app.services.results import active_reference, healthy_range, latest_score, umap_figure
+from app.services import healthy_sample, report_format, report_movement
+from app.services.results import active_reference, healthy_range, umap_figure
 from worker.pipeline.artifacts import ANGLES_CSV
 from worker.pipeline.kinematics import ANGLE_NAMES
-from worker.pipeline.reference import HEALTHY_ANGLES
 
 REPORT_UMAP_POINTS = 300  # per recording: a report overlays many recordings
 
@@ -42,6 +41,7 @@ class RecRow:
     verdict: str = ""  # "change" | "within noise" | ""
     norms: str = ""
     quantiles: np.ndarray | None = None  # (5, 18) report_figures.percentiles, degrees
+    folder: Path | None = None  # the analysis folder (absolute), None without one
 
     @property
     def medians(self) -> np.ndarray | None:
@@ -68,13 +68,27 @@ def _visits(session: Session, patient: Patient) -> list[Visit]:
         select(Visit)
         .where(Visit.patient_id == patient.id)
         .order_by(Visit.date, Visit.id)
-        .options(
-            selectinload(Visit.recordings)
-            .selectinload(Recording.scores)
-            .selectinload(Score.reference_set)
-        )
+        .options(selectinload(Visit.recordings).selectinload(Recording.scores))
     )
     return list(session.scalars(q))
+
+
+def _under(root: Path, rel: str | None) -> Path | None:
+    """A stored path made absolute against ``root`` (the media root, resolved once per page
+    rather than once per file: resolving it costs a few system calls each time)."""
+    if not rel:
+        return None
+    p = Path(rel)
+    return p if p.is_absolute() else root / p
+
+
+def _score_for(rec: Recording, active_id: int | None) -> Score | None:
+    """The score against the active reference if there is one, else the newest (as
+    ``results.latest_score``, without loading every score's reference row)."""
+    if not rec.scores:
+        return None
+    active = [s for s in rec.scores if s.reference_set_id == active_id]
+    return active[0] if active else max(rec.scores, key=lambda s: s.id)
 
 
 @lru_cache(maxsize=1024)
@@ -97,41 +111,32 @@ def recording_quantiles(folder: Path | None) -> np.ndarray | None:
     return _quantiles(str(folder), _mtime(folder / ANGLES_CSV))
 
 
-_HEALTHY_Q: dict[tuple[str, float], np.ndarray | None] = {}  # (sample path, mtime) -> (5, 18)
-
-
 def healthy_quantiles(ref: ReferenceSet | None) -> np.ndarray | None:
-    """(5, 18) percentiles of the reference's healthy angle sample, or None (computed once)."""
-    p = cache.stored(ref.artifact_path) if ref is not None else None
-    if p is None:
-        return None
-    key = (str(p), _mtime(p.parent / HEALTHY_ANGLES))
-    if key not in _HEALTHY_Q:
-        angles = cache.healthy_angles(ref)
-        if len(_HEALTHY_Q) >= 8:
-            _HEALTHY_Q.clear()
-        empty = angles is None or len(angles) == 0
-        _HEALTHY_Q[key] = None if angles is None or empty else report_figures.percentiles(angles)
-    return _HEALTHY_Q[key]
+    """(5, 18) percentiles of the reference's healthy angles, or None (``healthy_sample``)."""
+    boxes = healthy_sample.healthy_boxes(ref)
+    return None if boxes is None else boxes.quantiles
 
 
 def _load_angles(row: RecRow) -> None:
     if row.rec.status != Status.done.value:
         return
-    folder = cache.stored(row.rec.artifact_dir)
-    row.quantiles = recording_quantiles(folder)
-    summary = cache.summary(folder) or {}
+    row.quantiles = recording_quantiles(row.folder)
+    summary = cache.summary(row.folder) or {}
     noise = (summary.get("filtering") or {}).get("noise_deg") or {}
     row.noise = {k: float(v) for k, v in noise.items() if isinstance(v, int | float)}
 
 
-def _rows(visits: list[Visit], patient: Patient, mdc: float | None) -> list[RecRow]:
+def _rows(
+    visits: list[Visit], patient: Patient, mdc: float | None, active_id: int | None
+) -> list[RecRow]:
     rows: list[RecRow] = []
     previous: dict[str, float] = {}
+    root = storage.media_root()
     for k, v in enumerate(visits):
         for rec in v.recordings:
             row = RecRow(v, rec, k % len(report_figures.VISIT_COLOURS))
-            row.score = latest_score(rec)
+            row.folder = _under(root, rec.artifact_dir)
+            row.score = _score_for(rec, active_id)
             if row.score is not None and row.score.ratio is not None:
                 row.ratio = round(row.score.ratio, 3)
                 if row.side in previous:
@@ -179,9 +184,10 @@ def _distribution_figs(rows: list[RecRow], healthy: np.ndarray | None) -> dict[s
 def _umap(ref: ReferenceSet | None, rows: list[RecRow]) -> dict[str, Any] | None:
     points: list[figures.Points] = []
     colours: list[str | None] = []
+    root = storage.media_root()
     for r in rows:
         if r.score is not None and r.score.umap_path:
-            coords = cache.npz_array(cache.stored(r.score.umap_path), "umap")
+            coords = cache.npz_array(_under(root, r.score.umap_path), "umap")
             points.append((r.label, r.side, coords))
             colours.append(r.colour)
     if not points:
@@ -199,16 +205,27 @@ def _series(rows: list[RecRow], attr: str) -> dict[str, list[tuple[str, float]]]
 
 
 def patient_report(
-    session: Session, *, patient: Patient, a: int | None = None, b: int | None = None
+    session: Session,
+    *,
+    patient: Patient,
+    a: int | None = None,
+    b: int | None = None,
+    figures: bool = True,
 ) -> dict[str, Any]:
-    """The report: score meaning, series, per-visit angles, UMAP, norms, a two-visit table."""
+    """The report: score meaning, series, per-visit angles, UMAP, norms, a two-visit table.
+
+    ``figures=False`` leaves the score, block, angle and UMAP figures out (None), for callers
+    that draw their own or none (the comparison page, the CSV export).
+    """
     visits = _visits(session, patient)
     ref = active_reference(session)
     band = healthy_range(ref)
-    rows = _rows(visits, patient, band.mdc if band else None)
+    active_id = ref.id if ref is not None else None
+    rows = _rows(visits, patient, band.mdc if band else None, active_id)
     versions = sorted({r.score.reference_version for r in rows if r.ratio is not None and r.score})
     latest = next((r for r in reversed(rows) if r.ratio is not None), None)
     ctx: dict[str, Any] = {
+        "m": report_format,  # the templates' number formatting
         "visits": visits,
         "rows": rows,
         "reference": ref,
@@ -223,18 +240,20 @@ def patient_report(
             side: [r for r in rows if r.side == side and r.ratio is not None]
             for side in sorted({r.side for r in rows if r.ratio is not None})
         },
-        "score_fig": report_figures.score_series(_series(rows, "ratio"), band),
-        "block_fig": report_figures.block_series(_series(rows, "blocks")),
-        "umap_fig": _umap(ref, rows),
+        "score_fig": report_figures.score_series(_series(rows, "ratio"), band) if figures else None,
+        "block_fig": report_figures.block_series(_series(rows, "blocks")) if figures else None,
+        "umap_fig": _umap(ref, rows) if figures else None,
         "angles": angle_table(rows),
         "angle_columns": [r for r in rows if r.medians is not None],
         "norms_lines": sorted({r.norms for r in rows if r.norms}),
         "citations": norms.CITATIONS,
         "has_age_sex": bool(patient.birth_year and patient.sex),
-        **_distribution_figs(rows, healthy_quantiles(ref)),
+        "healthy_boxes": healthy_sample.healthy_boxes(ref),
+        **(_distribution_figs(rows, healthy_quantiles(ref)) if figures else {}),
     }
     ctx.update(report_movement.movement_context(session, rows, ref))
-    ctx["compare"] = compare(rows, visits, band, a, b)
+    movement = {m.row.rec.id: m for m in ctx["movement_rows"]}
+    ctx["compare"] = compare(rows, visits, band, a, b, movement=movement)
     return ctx
 
 
@@ -259,10 +278,13 @@ def compare(
     band: HealthyRange | None,
     a: int | None,
     b: int | None,
+    movement: dict[int, report_movement.MovementRow] | None = None,
 ) -> dict[str, Any] | None:
     """Two visits side by side, per side: score, blocks, FMA-UE and angle medians with the
     difference, marked "within noise" where smaller than the threshold (score: MDC95;
-    angles: the larger of the two recordings' per-angle noise, when the analyses give it)."""
+    angles: the larger of the two recordings' per-angle noise, when the analyses give it),
+    and the movement measures (``movement``: recording id -> its movement row)."""
+    movement = movement or {}
     pair = _pick(visits, a, b)
     if pair is None:
         return None
@@ -310,6 +332,10 @@ def compare(
                 "blocks_b": blk_b,
                 "blocks_diff": None if blk_a is None or blk_b is None else blk_b - blk_a,
                 "angles": angles,
+                "movement": report_movement.compare_rows(
+                    movement.get(ra.rec.id) if ra else None,
+                    movement.get(rb.rec.id) if rb else None,
+                ),
             }
         )
     return {"a": va, "b": vb, "sides": sides, "mdc": mdc}
@@ -319,7 +345,7 @@ def compare_context(
     session: Session, *, patient: Patient, a: int | None, b: int | None
 ) -> dict[str, Any]:
     """The comparison page: the report's comparison plus distributions and UMAP of the two."""
-    ctx = patient_report(session, patient=patient, a=a, b=b)
+    ctx = patient_report(session, patient=patient, a=a, b=b, figures=False)
     cmp = ctx["compare"]
     if cmp is not None:
         pair_rows = [r for r in ctx["rows"] if r.visit in (cmp["a"], cmp["b"])]
@@ -329,9 +355,11 @@ def compare_context(
 
 
 def report_rows_for_csv(rows: list[RecRow]) -> list[dict[str, Any]]:
-    """The per-visit table's rows for ``exports.report_csv``."""
+    """The per-visit table's rows for ``exports.report_csv``, with each recording's movement
+    measures (``report_movement.measures``)."""
     return [
         {
+            **report_movement.measures(report_movement.movement_row(r)),
             "visit_date": r.visit.date.isoformat(),
             "fma_ue": r.visit.fma_ue,
             "recording_id": r.rec.id,
