@@ -8,7 +8,7 @@ Embedded default (no servers): a SQLite file, media and a file-based Celery brok
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import Any, Literal
 
@@ -107,8 +107,9 @@ class Settings(BaseSettings):
         """Secure cookies (and HSTS): when asked for, and always in production."""
         return self.cookie_secure or self.environment == "production"
 
-    @property
+    @cached_property
     def media_root(self) -> Path:
+        # cached: pages resolve media paths dozens of times (a filesystem call each)
         return (self.media_dir or self.var_dir / "media").resolve()
 
     @property

@@ -146,9 +146,12 @@ class Recording(Base):
 
     __tablename__ = "recordings"
     id: Mapped[int] = mapped_column(primary_key=True)
-    visit_id: Mapped[int | None] = mapped_column(ForeignKey("visits.id", ondelete="CASCADE"))
+    # indexed: every patient, visit and report page selects recordings by visit
+    visit_id: Mapped[int | None] = mapped_column(
+        ForeignKey("visits.id", ondelete="CASCADE"), index=True
+    )
     healthy_subject_id: Mapped[int | None] = mapped_column(
-        ForeignKey("healthy_subjects.id", ondelete="CASCADE")
+        ForeignKey("healthy_subjects.id", ondelete="CASCADE"), index=True
     )
     hand: Mapped[str] = mapped_column(String(8))
     side: Mapped[str | None] = mapped_column(String(16))
