@@ -61,6 +61,10 @@ def composite_row(name: str, src: list[np.ndarray], tmp: Path) -> list[str]:
     auto = _view(two, AFTER)[1]
     row_auto = "patient" if auto is not None and auto.patient is not None and abs(
         auto.tracks[auto.patient].last().centre[0] - face[0]) < 100 else "other"  # fmt: skip
+    if auto is not None:
+        clear = "clear" if auto.margin >= 0.25 else "UNCLEAR, flagged"
+        row_auto += (f" ({auto.rule}/{auto.decided_by}, margin {auto.margin:.2f}, "
+                     f"led on {auto.wins:.0%} of samples: {clear})")  # fmt: skip
     for params in (BEFORE, AFTER):
         view = _view(two, params, (float(face[0]), float(face[1])))[0]
         got = analysis.estimate_poses(two, video.probe(two, VIDEO), "right", params,
@@ -74,6 +78,8 @@ def composite_row(name: str, src: list[np.ndarray], tmp: Path) -> list[str]:
         theirs = at_o.map(src_hand[(np.arange(n) + shift) % len(src_hand)])
         hand = got.hand_image[:, 0]
         both = np.isfinite(hand).all(1) & np.isfinite(mine).all(1) & np.isfinite(theirs).all(1)
+        # Where the two real hands lie on each other, a position cannot tell whose it is.
+        both &= np.linalg.norm(mine - theirs, axis=1) >= 0.1 * sw
         dm = np.linalg.norm(hand - mine, axis=1)[both]
         dt = np.linalg.norm(hand - theirs, axis=1)[both]
         row += [f"{ok.mean():.2f}", f"{on:.2f}", f"{((dm < dt) & (dm < 0.35 * sw)).mean():.2f}"]
@@ -118,24 +124,35 @@ def occlusion_rows(label: str, frames: list[np.ndarray], fps: float, tmp: Path) 
     palm = h[:, 9] - h[:, 0]
     size = float(np.median(np.linalg.norm(palm, axis=1)))
     tips = h[:, [8, 12, 16, 20]].mean(1)
-    occluders = {
-        "brace": pc.band(frames, wrist - 0.15 * fore, fore, 0.35 * sw,
-                         0.3 * float(np.linalg.norm(fore, axis=1).mean())),
-        "bar": pc.band(frames, 0.5 * (h[:, 9] + tips), palm, 2.0 * size, 0.35 * size,
-                       (150, 120, 90)),
-        "block": pc.band(frames, h[:, [2, 5]].mean(1), palm, 0.7 * size, 0.7 * size,
-                         (200, 40, 40)),
+    # name: (centres, along, length, width, colour) of the rectangle pasted on each frame.
+    spec = {
+        "brace": (wrist - 0.15 * fore, fore, 0.35 * sw,
+                  0.3 * float(np.linalg.norm(fore, axis=1).mean()), (25, 25, 30)),
+        "bar": (0.5 * (h[:, 9] + tips), palm, 2.0 * size, 0.35 * size, (150, 120, 90)),
+        "block": (h[:, [2, 5]].mean(1), palm, 0.7 * size, 0.7 * size, (200, 40, 40)),
     }  # fmt: skip
     rows = [[f"{label} clean", f"{tracked(clean.pose):.2f}", f"{clean.angles.valid.mean():.2f}"]]
-    for name, occ in occluders.items():
+    for name, (centres, along, length, width, colour) in spec.items():
+        occ = pc.band(frames, centres, along, length, width, colour)
+        # The denominator, explicit: frames the clean clip measures and on which the occluder,
+        # where it was pasted, leaves every finger in view (<= 2 of its 4 points under it).
+        covered = pc.under(pc.band_quads(centres, along, length, width), h)
+        seen = pc.fingers_seen(covered) & clean.angles.valid
         clip = pc.write(tmp / f"{name}.mp4", occ, fps)
         row = [f"{label} {name}"]
         for params in (before, after):
             r = analysis.analyze(clip, "right", params)
-            both = r.angles.valid & clean.angles.valid
-            d = np.abs(r.angles.values[both] - clean.angles.values[both])
             row += [f"{tracked(r.pose):.2f}", f"{r.angles.valid.mean():.2f}"]
-        row.append(f"{np.median(d):.2f} (n={both.sum()})")
+        row.append(f"{r.angles.valid[seen].mean():.2f} of {seen.sum()}")
+        both = r.angles.valid & clean.angles.valid
+        d = np.abs(r.angles.values - clean.angles.values)
+        # Same 2D reading of the hand as on the clean clip (mean keypoint distance under half
+        # a palm): a difference there is the occluder changing the model's 3D hand.
+        dist = np.linalg.norm(r.pose.hand_image - clean.pose.hand_image, axis=2).mean(1)
+        same = dist < 0.5 * size
+        row.append(f"{np.median(d[both]):.1f} (n={both.sum()})")
+        for m in (both & same, both & ~same):
+            row.append(f"{np.median(d[m]):.1f} (n={m.sum()})" if m.any() else "-")
         rows.append(row)
     return rows
 
@@ -147,16 +164,19 @@ def main() -> None:
     src = pc.read_frames(MEDIA / "upper_body_thumbs_up_720p.mp4", FPS, 3.0, 1.0)
     print("Composite (two real people, 960x540, 3 s at 15 fps); per run: frames with a body,")
     print("shoulders on the patient (< 0.25 shoulder widths), tested hand the patient's;")
+    print("(hand: on frames where the two real hands are >= 0.1 shoulder widths apart);")
     print("after = the patient given by a point on her face; auto = whom the rule chose\n")
     print(f"{'clip':<14}{'before: body  shoulders  hand':>32}{'after: body  shoulders  hand':>32}"
           "   auto")  # fmt: skip
     for name in COMPOSITES:
         r = composite_row(name, src, tmp)
         print(f"{r[0]:<14}{r[1]:>14}{r[2]:>11}{r[3]:>7}{r[4]:>14}{r[5]:>11}{r[6]:>7}   {r[7]}")
-    print("\nOcclusion: tracked = hand measured and arm seen; valid = after kinematics;")
-    print("angles = median |after - clean| degrees on frames valid in both\n")
-    print(f"{'clip':<24}{'tracked before':>15}{'valid before':>13}{'tracked after':>14}"
-          f"{'valid after':>12}   angles")  # fmt: skip
+    print("\nOcclusion: tracked = hand measured and arm seen; valid = after kinematics (all")
+    print("frames); seen = valid after on the frames the clean clip measures where the occluder")
+    print("leaves every finger in view; angles = median |after - clean| degrees on frames valid")
+    print("in both: all, then split by whether the hand's 2D reading stayed the clean one's\n")
+    print(f"{'clip':<24}{'tracked/valid before':>21}{'tracked/valid after':>20}{'seen':>11}"
+          f"{'angles':>14}{'same 2D':>13}{'other 2D':>13}")  # fmt: skip
     seated = pc.read_frames(MEDIA / "seated_reach_grasp_cube_aruco.mp4", 10.0, 5.5)
     seated = [cv2.resize(f, (520, 476), interpolation=cv2.INTER_CUBIC) for f in seated]
     thumbs = pc.read_frames(MEDIA / "upper_body_thumbs_up_720p.mp4", 22.0, 3.0, 1.0)
@@ -165,9 +185,10 @@ def main() -> None:
                                ("thumbs (held out)", thumbs, 22.0)):  # fmt: skip
         for r in occlusion_rows(label, frames, fps, tmp):
             if len(r) == 3:
-                print(f"{r[0]:<24}{'':>15}{'':>13}{r[1]:>14}{r[2]:>12}")
+                print(f"{r[0]:<24}{'':>21}{r[1] + ' / ' + r[2]:>20}")
             else:
-                print(f"{r[0]:<24}{r[1]:>15}{r[2]:>13}{r[3]:>14}{r[4]:>12}   {r[5]}")
+                print(f"{r[0]:<24}{r[1] + ' / ' + r[2]:>21}{r[3] + ' / ' + r[4]:>20}{r[5]:>11}"
+                      f"{r[6]:>14}{r[7]:>13}{r[8]:>13}")  # fmt: skip
 
 
 if __name__ == "__main__":

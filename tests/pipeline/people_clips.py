@@ -10,12 +10,12 @@ canvas, so where each person stands is known exactly: a keypoint of the source c
 from __future__ import annotations
 
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from tests.clips import make_clip
 from worker.pipeline import decode, video
 
 BACKGROUND = 70
@@ -118,9 +118,35 @@ def composite(
 
 
 def write(path: Path, frames: list[np.ndarray], fps: float) -> Path:
+    """Encode ``frames`` (RGB) as lossless H.264 at ``fps``, the same bytes on every run.
+
+    ``tests.clips.make_clip`` (lossy x264) is not repeatable here: the same frames encoded in
+    two processes decoded up to 53 grey levels apart, depending on what ran before (after
+    MediaPipe had run, or on the first RGB -> YUV conversion in a process), and every number
+    of the occlusion bench moved with it (the held-out bar's valid fraction 0.30-0.68, since
+    the occluders follow the clean clip's hand). Lossless (qp 0), one thread, and the colour
+    conversion done here make the clips, and so the known answers, repeatable; what remains
+    is YUV 4:2:0 rounding (mean 0.8 grey levels)."""
+    import av
+
     h, w = frames[0].shape[:2]
-    return make_clip(path, fps=fps, size=(w, h), frames=frames,
-                     times_s=[i / fps for i in range(len(frames))])  # fmt: skip
+    tb = Fraction(1, 1000)
+    with av.open(str(path), "w") as out:
+        stream = out.add_stream("libx264", rate=round(fps))
+        stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
+        stream.time_base = stream.codec_context.time_base = tb
+        stream.options = {"threads": "1", "qp": "0"}
+        for i, rgb in enumerate(frames):
+            # RGB -> YUV 4:2:0 here, not in libswscale (whose first call in a process rounds
+            # differently from later ones).
+            yuv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2YUV_I420)
+            frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
+            frame.pts, frame.time_base = round(i / fps / tb), tb
+            for packet in stream.encode(frame):
+                out.mux(packet)
+        for packet in stream.encode():
+            out.mux(packet)
+    return path
 
 
 def band(
@@ -135,13 +161,46 @@ def band(
     side ``length`` px across the direction ``along[i]`` (N, 2), ``width`` px along it (a brace
     over the wrist, a bar across the fingers). Frames whose centre is NaN are left as they are."""
     out = []
-    for rgb, c, d in zip(frames, centres, along, strict=True):
+    for rgb, quad in zip(frames, band_quads(centres, along, length, width), strict=True):
         img = rgb.copy()
+        if np.isfinite(quad).all():
+            cv2.fillConvexPoly(img, np.round(quad).astype(np.int32), colour, cv2.LINE_AA)
+        out.append(img)
+    return out
+
+
+def band_quads(centres: np.ndarray, along: np.ndarray, length: float, width: float) -> np.ndarray:
+    """(N, 4, 2) px corners of the rectangles ``band`` pastes (NaN where none is pasted)."""
+    quads = np.full((len(centres), 4, 2), np.nan)
+    for i, (c, d) in enumerate(zip(centres, along, strict=True)):
         if np.isfinite(c).all() and np.isfinite(d).all() and np.linalg.norm(d) > 1e-6:
             u = d / np.linalg.norm(d)  # along the forearm
             n = np.array([-u[1], u[0]])  # across it
             hl, hw = 0.5 * length * n, 0.5 * width * u
-            quad = np.array([c - hl - hw, c + hl - hw, c + hl + hw, c - hl + hw])
-            cv2.fillConvexPoly(img, np.round(quad).astype(np.int32), colour, cv2.LINE_AA)
-        out.append(img)
+            quads[i] = [c - hl - hw, c + hl - hw, c + hl + hw, c - hl + hw]
+    return quads
+
+
+# Each finger's four keypoints (thumb CMC..tip, index MCP..tip, ...), MediaPipe order.
+FINGERS = tuple(tuple(range(1 + 4 * f, 5 + 4 * f)) for f in range(5))
+
+
+def under(quads: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(N, K) bool: point k of frame i (``points`` (N, K, 2) px) lies inside ``quads[i]``
+    (N, 4, 2) px; False where either is NaN."""
+    out = np.zeros(points.shape[:2], dtype=bool)
+    for i, (q, pts) in enumerate(zip(quads, points, strict=True)):
+        if not np.isfinite(q).all():
+            continue
+        # Inside a convex quad: on the same side of all four edges.
+        edges = np.roll(q, -1, axis=0) - q
+        rel = pts[:, None, :] - q[None]
+        cross = edges[None, :, 0] * rel[..., 1] - edges[None, :, 1] * rel[..., 0]
+        out[i] = ((cross >= 0).all(axis=1) | (cross <= 0).all(axis=1)) & np.isfinite(pts).all(1)
     return out
+
+
+def fingers_seen(covered: np.ndarray, most: int = 2) -> np.ndarray:
+    """(N,) bool: a person can see the fingers: no finger has more than ``most`` of its four
+    keypoints under the occluder (``covered`` (N, 21) from ``under`` on the clean hand)."""
+    return np.all([covered[:, list(f)].sum(axis=1) <= most for f in FINGERS], axis=0)

@@ -2,9 +2,12 @@
 
 The seated reach-to-grasp clip of ../shared/media (a real man reaching for a cube) gets a dark
 band over the forearm just above the wrist, like a brace, and a block over the grasp, placed
-each frame where the clean clip's analysis saw the wrist and hand. The fingers stay in view.
-"Before" is the previous hand search (one hand tracked in a square on the pose wrist, no
-re-acquisition, no following of the hand, whole frame), "after" the default.
+each frame where the clean clip's analysis saw the wrist and hand. The fingers stay in view:
+that is checked, not assumed (``people_clips.fingers_seen`` on where each rectangle was pasted
+and the clean hand's keypoints), and the fractions are over the frames the clean clip measures
+with every finger in view ("seen"). "Before" is the previous hand search (one hand tracked in
+a square on the pose wrist, no re-acquisition, no following of the hand, whole frame), "after"
+the default.
 """
 
 from __future__ import annotations
@@ -61,15 +64,18 @@ def clips(media_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str
     sw = float(np.nanmedian(np.linalg.norm(body[:, 0] - body[:, 1], axis=1)))
     palm = hand[:, 9] - hand[:, 0]
     size = float(np.median(np.linalg.norm(palm, axis=1)))
-    brace = pc.band(frames, wrist - 0.15 * fore, fore, 0.35 * sw,
-                    0.3 * float(np.linalg.norm(fore, axis=1).mean()))  # fmt: skip
-    block = pc.band(frames, hand[:, [2, 5]].mean(axis=1), palm, 0.7 * size, 0.7 * size,
-                    (200, 40, 40))  # fmt: skip
-    return {
-        "clean": clean,
-        "brace": pc.write(d / "brace.mp4", brace, FPS),
-        "block": pc.write(d / "block.mp4", block, FPS),
-    }
+    at = {
+        "brace": (wrist - 0.15 * fore, fore, 0.35 * sw,
+                  0.3 * float(np.linalg.norm(fore, axis=1).mean()), (25, 25, 30)),
+        "block": (hand[:, [2, 5]].mean(axis=1), palm, 0.7 * size, 0.7 * size, (200, 40, 40)),
+    }  # fmt: skip
+    out: dict[str, object] = {"clean": clean}
+    for name, (centres, along, length, width, colour) in at.items():
+        occluded = pc.band(frames, centres, along, length, width, colour)
+        out[name] = pc.write(d / f"{name}.mp4", occluded, FPS)
+        covered = pc.under(pc.band_quads(centres, along, length, width), hand)
+        out[f"{name} seen"] = pc.fingers_seen(covered) & clean.angles.valid
+    return out
 
 
 def test_brace_over_the_wrist(clips: dict[str, object]) -> None:
@@ -77,8 +83,12 @@ def test_brace_over_the_wrist(clips: dict[str, object]) -> None:
     assert isinstance(clean, analysis.Analysis)
     before = analysis.analyze(clips["brace"], "right", BEFORE)  # type: ignore[arg-type]
     after = analysis.analyze(clips["brace"], "right", AFTER)  # type: ignore[arg-type]
+    seen = clips["brace seen"]
+    assert isinstance(seen, np.ndarray)
     assert tracked(clean.pose).mean() > 0.9
-    assert tracked(after.pose).mean() >= 0.9
+    # Over the forearm: every finger in view wherever the clean clip measures.
+    assert seen.sum() == clean.angles.valid.sum() > 0.8 * len(seen)
+    assert tracked(after.pose)[seen].mean() >= 0.9
     assert tracked(after.pose).mean() >= tracked(before.pose).mean()
     both = after.angles.valid & clean.angles.valid
     assert both.sum() > 0.5 * len(both)
@@ -92,5 +102,8 @@ def test_brace_over_the_wrist(clips: dict[str, object]) -> None:
 def test_block_in_the_grasp(clips: dict[str, object]) -> None:
     before = analysis.analyze(clips["block"], "right", BEFORE)  # type: ignore[arg-type]
     after = analysis.analyze(clips["block"], "right", AFTER)  # type: ignore[arg-type]
-    assert tracked(after.pose).mean() >= 0.8
+    seen = clips["block seen"]
+    assert isinstance(seen, np.ndarray) and seen.mean() > 0.8
+    assert tracked(after.pose)[seen].mean() >= 0.9
+    assert after.angles.valid[seen].mean() >= 0.9  # the issue's target, met here
     assert tracked(after.pose).mean() > tracked(before.pose).mean() + 0.05

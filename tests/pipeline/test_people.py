@@ -32,27 +32,39 @@ def test_most_frontal_central_largest_person_is_the_patient() -> None:
     patient = person(1000, 320, 0.95)
     therapist = person(1450, 280, 0.3)  # turned towards the patient, a little aside
     tracks = tracks_of([patient] * 4, [therapist] * 4)
-    idx, rule, margin, scores = people.choose_patient(tracks, (W, H))
-    assert (idx, rule) == (0, "frontal_central_largest")
-    assert 0.2 < margin < 1 and scores[0] > scores[1]
+    c = people.choose_patient(tracks, (W, H))
+    assert (c.index, c.rule, c.decided_by, c.wins) == (0, "frontal_central_largest", "frontal", 1)
+    assert 0.2 < c.margin < 1 and c.scores[0] > c.scores[1]
     # Swap who is frontal and central: the choice follows.
-    idx, *_ = people.choose_patient(tracks_of([person(500, 280, 0.3)] * 4,
-                                              [person(960, 320, 0.95)] * 4), (W, H))  # fmt: skip
-    assert idx == 1
+    c = people.choose_patient(tracks_of([person(500, 280, 0.3)] * 4,
+                                        [person(960, 320, 0.95)] * 4), (W, H))  # fmt: skip
+    assert c.index == 1
+
+
+def test_a_lead_that_flips_between_samples_is_not_a_clear_choice() -> None:
+    # Two alike people; the one ahead on average leads on only 3 of the 4 samples, then 2.
+    a = [person(900, 300), person(900, 300), person(900, 300), person(1100, 300)]
+    b = [person(1060, 300), person(1060, 300), person(1060, 300), person(860, 300)]
+    c = people.choose_patient(tracks_of(a, b), (W, H))
+    assert c.index == 0 and c.wins == 0.75 and c.decided_by == "central"
+    assert c.margin == pytest.approx(0.5 * (c.scores[0] - c.scores[1]) / c.scores[0], abs=2e-3)
+    tie = people.choose_patient(tracks_of(a[:2] + a[3:] * 2, b[:2] + b[3:] * 2), (W, H))
+    assert tie.wins == 0.5 and tie.margin == 0.0
 
 
 def test_person_behind_the_box_wins_over_a_more_central_one() -> None:
     # The box is in front of the person at x = 1300, not the central one.
     box = np.array([[1050, 700], [1550, 700], [1600, 900], [1000, 900]], float)
     tracks = tracks_of([person(960, 320, 0.95)] * 3, [person(1300, 300, 0.6)] * 3)
-    idx, rule, margin, _ = people.choose_patient(tracks, (W, H), box)
-    assert (idx, rule) == (1, "behind_box") and margin > 0.3
+    c = people.choose_patient(tracks, (W, H), box)
+    assert (c.index, c.rule, c.decided_by) == (1, "behind_box", "box") and c.margin > 0.3
 
 
 def test_one_person_and_nobody() -> None:
-    assert people.choose_patient(tracks_of([person(900)] * 2), (W, H))[:3] == (
-        0, "only_person", 1.0)  # fmt: skip
-    assert people.choose_patient([], (W, H))[:2] == (None, "none")
+    c = people.choose_patient(tracks_of([person(900)] * 2), (W, H))
+    assert (c.index, c.rule, c.margin) == (0, "only_person", 1.0)
+    c = people.choose_patient([], (W, H))
+    assert (c.index, c.rule) == (None, "none")
 
 
 def test_grouping_follows_each_person_across_samples() -> None:
@@ -162,7 +174,8 @@ def test_people_json_and_summary_block(tmp_path: Path) -> None:
     assert data["people"][1]["box"][0] == pytest.approx(1400 - 0.9 * 280)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["people"] == {"count": 2, "patient": 0, "rule": "frontal_central_largest",
-                                 "margin": 0.4, "clear": True}  # fmt: skip
+                                 "margin": 0.4, "clear": True, "decided_by": "",
+                                 "wins": 1.0}  # fmt: skip
     assert summary["hand"] == "right"
     assert (tmp_path / "people_frame.jpg").is_file()
 
@@ -182,3 +195,18 @@ def test_cli_person_options() -> None:
                            "--person-at", "1,2"])  # fmt: skip
     with pytest.raises(SystemExit):
         parser.parse_args(["analyze", "v.mp4", "--hand", "left", "--person-at", "left"])
+
+
+def test_an_unclear_choice_is_flagged_with_its_reason() -> None:
+    from dataclasses import replace
+
+    from worker.pipeline.pose.base import PoseFrame
+    from worker.pipeline.pose.follow import people_warnings
+
+    pose = PoseSequence.stack([(0.0, PoseFrame.empty(""))], "right", "test", (W, H))
+    unclear = replace(result_two(), margin=0.02, decided_by="central", wins=0.667)
+    (line,) = people_warnings(unclear, pose)
+    assert "mostly for being central" in line and "ahead on only 67% of the sampled" in line
+    (line,) = people_warnings(replace(unclear, wins=1.0), pose)
+    assert "not a clear choice: only a little ahead" in line
+    assert "a clear choice)" in people_warnings(replace(unclear, margin=0.4), pose)[0]

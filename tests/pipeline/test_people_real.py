@@ -84,6 +84,8 @@ def test_patient_is_followed_and_the_hand_is_hers(
         & np.isfinite(theirs).all(axis=1)
     )
     assert both.mean() > 0.7
+    # Where the two real hands lie on each other, a position cannot tell whose it is.
+    both &= np.linalg.norm(mine - theirs, axis=1) >= 0.1 * sw
     d_mine = np.linalg.norm(hand - mine, axis=1)[both]
     d_theirs = np.linalg.norm(hand - theirs, axis=1)[both]
     assert ((d_mine < d_theirs) & (d_mine < 0.35 * sw)).mean() >= 0.9
@@ -94,6 +96,9 @@ def test_patient_is_followed_and_the_hand_is_hers(
     assert (
         summary["people"]["count"] == 2 and summary["people"]["rule"] == "frontal_central_largest"
     )
+    # She was pasted 280 px nearer the middle than the other on every frame: centrality decided,
+    # on every sampled frame.
+    assert summary["people"]["decided_by"] == "central" and summary["people"]["wins"] == 1.0
     assert any("2 people in view" in w for w in summary["warnings"])
 
 
@@ -113,3 +118,30 @@ def test_choosing_the_other_person_follows_her(
     ok = np.isfinite(got).all(axis=1) & np.isfinite(truth).all(axis=1)
     assert ok.mean() > 0.8
     assert (np.linalg.norm(got - truth, axis=1)[ok] < 80).mean() >= 0.9
+
+
+def test_two_alike_people_are_an_unclear_choice(media_dir: Path, tmp_path: Path) -> None:
+    # The same real person twice, both facing the camera, sizes 0.5 and 0.48, one a little more
+    # central: nothing in view tells the patient apart, so the choice must be flagged. (The
+    # bench's held-out composite C; nothing was tuned on it.)
+    from worker.pipeline.pose import follow
+
+    src = pc.read_frames(media_dir / "upper_body_thumbs_up_720p.mp4", FPS, 3.0, 1.0)
+    at_a, at_b = (
+        pc.Placement(0.5, (-40, 170), False, 1280),
+        pc.Placement(0.48, (330, 160), False, 1280),
+    )
+    frames = pc.composite(src, src[12:] + src[:12], (960, 540), at_a, at_b)
+    path = pc.write(tmp_path / "alike.mp4", frames, FPS)
+    info = video.probe(path, PARAMS.video)
+    found = follow.find_people(path, info, PARAMS.video, 1280, 6, Calibration(None))
+    assert found is not None and len(found.tracks) == 2
+    assert found.rule == "frontal_central_largest" and found.margin < 0.25
+    assert any("not a clear choice" in w for w in follow.people_warnings(found, _empty()))
+
+
+def _empty():  # type: ignore[no-untyped-def]
+    """A one-frame pose sequence (only the people warnings are read)."""
+    from worker.pipeline.pose.base import PoseFrame, PoseSequence
+
+    return PoseSequence.stack([(0.0, PoseFrame.empty(""))], "right", "test", (960, 540))

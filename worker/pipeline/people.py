@@ -17,8 +17,9 @@ trained on whole standing bodies (not measured here), and its Haar face cascade 
 equipment and a window on the issue's clinic clips.
 
 Choosing the patient: the person seated behind the BBT box when the calibration located the
-box ("behind_box"); else the most frontal, central and largest ("frontal_central_largest").
-``margin`` says how clear that choice was (0 = a tie, 1 = nobody else in view).
+box ("behind_box"); else the most frontal, central and largest ("frontal_central_largest"),
+scored on every sample; ``margin`` says how clear that choice was (0 = a tie or a lead that
+flips between samples, 1 = nobody else in view). See ``pose.choice``.
 
 Coordinates: (x, y) pixels of the recording (upright), boxes (x0, y0, x1, y1).
 """
@@ -29,6 +30,8 @@ import logging
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from worker.pipeline.pose.choice import choose_patient, typical
 
 log = logging.getLogger(__name__)
 
@@ -113,6 +116,8 @@ class PeopleResult:
         frame_index: which sample is the representative frame; frame: that frame (H, W, 3)
             uint8 at the model size, ``frame_scale`` = its size / the recording's size.
         scores: per-track score under the rule that decided.
+        decided_by, wins: the cue that gave the lead and how consistently the patient led on
+            the sampled frames (``pose.choice.Choice``).
     """
 
     sample_times_s: np.ndarray
@@ -124,6 +129,8 @@ class PeopleResult:
     frame: np.ndarray | None = None
     frame_scale: float = 1.0
     scores: list[float] = field(default_factory=list)
+    decided_by: str = ""
+    wins: float = 1.0
 
     def on_frame(self, i: int) -> Person | None:
         """Track ``i`` on the representative frame (its nearest sighting when not seen there)."""
@@ -251,56 +258,6 @@ def group(samples: list[list[Person]]) -> list[Track]:
     return tracks
 
 
-def choose_patient(
-    tracks: list[Track], image_size: tuple[int, int], box_px: np.ndarray | None = None
-) -> tuple[int | None, str, float, list[float]]:
-    """The patient among ``tracks`` -> (index, rule, margin, scores).
-
-    Args:
-        tracks: people across the sampled frames (recording px).
-        image_size: (width, height) px.
-        box_px: (4, 2) px outline of the BBT box when calibration located it, else None.
-    """
-    if not tracks:
-        return None, "none", 0.0, []
-    w = image_size[0]
-    people = [_typical(t) for t in tracks]
-    if box_px is not None and len(box_px) == 4 and np.isfinite(box_px).all():
-        # Seated behind the box: shoulders above the box, horizontally over its middle.
-        bx = float(np.mean(box_px[:, 0]))
-        span = max(float(np.ptp(box_px[:, 0])), 1.0)
-        top = float(box_px[:, 1].min())
-        scores = [
-            max(0.0, 1.0 - abs(float(p.centre[0]) - bx) / span)
-            * (1.0 if p.centre[1] < top else 0.3)
-            for p in people
-        ]
-        rule = "behind_box"
-    else:
-        biggest = max(p.scale_px for p in people)
-        scores = [
-            0.4 * p.frontal
-            + 0.3 * max(0.0, 1.0 - abs(float(p.centre[0]) - w / 2) / (w / 2))
-            + 0.3 * p.scale_px / biggest
-            for p in people
-        ]
-        rule = "frontal_central_largest"
-    seen = [len(t.seen()) / len(t.at) for t in tracks]
-    scores = [s * (0.5 + 0.5 * f) for s, f in zip(scores, seen, strict=True)]
-    order = np.argsort(scores)[::-1]
-    best = int(order[0])
-    if len(tracks) == 1:
-        return best, "only_person", 1.0, [round(s, 3) for s in scores]
-    margin = (scores[best] - scores[int(order[1])]) / max(scores[best], 1e-6)
-    return best, rule, round(float(margin), 3), [round(s, 3) for s in scores]
-
-
-def _typical(t: Track) -> Person:
-    """The track's sighting with the median shoulder width (a representative pose)."""
-    seen = [p for p in t.at if p is not None]
-    return sorted(seen, key=lambda p: p.scale_px)[len(seen) // 2]
-
-
 def find_people(
     frames: list[tuple[float, np.ndarray, float]],
     image_size: tuple[int, int],
@@ -329,9 +286,10 @@ def find_people(
     # chair back or a hand on the sampled frames of real clips) and not tiny next to the others.
     tracks = [t for t in group(samples) if len(t.seen()) >= min(2, len(frames))]
     if tracks:
-        big = max(_typical(t).scale_px for t in tracks)
-        tracks = [t for t in tracks if _typical(t).scale_px >= 0.25 * big]
-    idx, rule, margin, scores = choose_patient(tracks, image_size, box_px)
+        big = max(typical(t).scale_px for t in tracks)
+        tracks = [t for t in tracks if typical(t).scale_px >= 0.25 * big]
+    choice = choose_patient(tracks, image_size, box_px)
+    idx, rule, margin = choice.index, choice.rule, choice.margin
     chosen = pick_person(tracks, person, person_at)
     if chosen is not None:
         idx, rule, margin = chosen, "chosen_by_user", 1.0
@@ -339,9 +297,9 @@ def find_people(
     rep = int(np.argmax(counts)) if counts else 0
     frame = frames[rep][1] if frames else None
     scale = frames[rep][2] if frames else 1.0
-    return PeopleResult(
-        np.array([t for t, _, _ in frames]), tracks, idx, rule, margin, rep, frame, scale, scores
-    )
+    decided_by = choice.decided_by if chosen is None else "user"
+    return PeopleResult(np.array([t for t, _, _ in frames]), tracks, idx, rule, margin, rep,
+                        frame, scale, choice.scores, decided_by, choice.wins)  # fmt: skip
 
 
 def pick_person(
@@ -353,7 +311,7 @@ def pick_person(
     if person_at is None or not tracks:
         return None
     pt = np.asarray(person_at, dtype=float)
-    people = [_typical(t) for t in tracks]
+    people = [typical(t) for t in tracks]
     holding = [i for i, p in enumerate(people) if inside(pt, p.box)]
     pool = holding or list(range(len(people)))
     return min(pool, key=lambda i: float(np.linalg.norm(people[i].centre - pt)))

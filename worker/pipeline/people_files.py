@@ -11,8 +11,11 @@ people.json:
     patient          index of the patient (null when nobody was found)
     rule             behind_box | frontal_central_largest | only_person | chosen_by_user | none
     margin           0-1, how clear the choice was (1 = nobody else, or the user's choice)
+    clear            margin >= CLEAR_MARGIN (an unclear choice is flagged to the therapist)
+    decided_by       the cue that gave the lead: frontal | central | size | box | user | ""
+    wins             fraction of the sampled frames on which the patient led the runner-up
 
-summary.json["people"] = {count, patient, rule, margin, clear}.
+summary.json["people"] = {count, patient, rule, margin, clear, decided_by, wins}.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ log = logging.getLogger(__name__)
 
 PEOPLE_JSON = "people.json"
 PEOPLE_FRAME = "people_frame.jpg"
+CLEAR_MARGIN = 0.25  # app/services/people.py reads "clear" the same way
 
 
 def as_json(result: PeopleResult) -> dict[str, Any]:
@@ -61,6 +65,9 @@ def as_json(result: PeopleResult) -> dict[str, Any]:
         "patient": result.patient,
         "rule": result.rule,
         "margin": result.margin,
+        "clear": result.margin >= CLEAR_MARGIN,
+        "decided_by": result.decided_by,
+        "wins": result.wins,
     }
 
 
@@ -71,7 +78,9 @@ def summary_block(result: PeopleResult) -> dict[str, Any]:
         "patient": result.patient,
         "rule": result.rule,
         "margin": result.margin,
-        "clear": result.margin >= 0.25,
+        "clear": result.margin >= CLEAR_MARGIN,
+        "decided_by": result.decided_by,
+        "wins": result.wins,
     }
 
 

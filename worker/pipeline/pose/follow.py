@@ -202,6 +202,9 @@ def find_people(
 
 
 PEOPLE_CHECK = "Check the choice on the recording page."
+CLEAR_MARGIN = 0.25  # as people_files.CLEAR_MARGIN
+_CUE_WORDS = {"frontal": ", mostly for facing the camera", "central": ", mostly for being "
+              "central", "size": ", mostly for being larger in view"}  # fmt: skip
 
 
 def people_warnings(found: PeopleResult, pose: PoseSequence) -> list[str]:
@@ -215,12 +218,15 @@ def people_warnings(found: PeopleResult, pose: PoseSequence) -> list[str]:
     elif found.rule == "only_person":
         out.append(f"One person in view, taken as the patient. {PEOPLE_CHECK}")
     elif found.rule == "frontal_central_largest":
-        clear = "a clear choice" if found.margin >= 0.25 else "not a clear choice"
+        cue = _CUE_WORDS.get(found.decided_by, "")
+        why = (f"ahead on only {found.wins:.0%} of the sampled frames" if found.wins < 0.999
+               else "only a little ahead of the next person")  # fmt: skip
+        clear = "a clear choice" if found.margin >= CLEAR_MARGIN else f"not a clear choice: {why}"
         out.append(
             f"{n} people in view and the BBT box was not located: the patient was taken as the "
-            f"most frontal, central and largest person ({clear}). {PEOPLE_CHECK}"
+            f"most frontal, central and largest person{cue} ({clear}). {PEOPLE_CHECK}"
         )
-    elif found.rule == "behind_box" and found.margin < 0.25:
+    elif found.rule == "behind_box" and found.margin < CLEAR_MARGIN:
         out.append(f"{n} people near the box; the patient is not a clear choice. {PEOPLE_CHECK}")
     fps = 1.0 / float(np.median(np.diff(pose.times_s))) if len(pose) > 1 else 1.0
     gone = np.array([x in ("no person detected", AWAY) for x in pose.notes], dtype=bool)
