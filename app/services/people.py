@@ -28,6 +28,13 @@ RULE_WORDS = {
     "chosen_by_user": "chosen by the therapist",
     "none": "nobody found",
 }
+# the cue that put the patient ahead (people.json "decided_by")
+CUE_WORDS = {
+    "frontal": "facing the camera most",
+    "central": "nearest the middle of the picture",
+    "size": "largest in the picture",
+    "box": "seated behind the box",
+}
 
 
 class PersonChoiceError(ValueError):
@@ -77,7 +84,10 @@ def people_view(recording: Recording, summary: dict[str, Any] | None) -> dict[st
         "rule": rule,
         "rule_words": RULE_WORDS.get(rule, rule),
         "margin": data.get("margin"),
-        "clear": (data.get("margin") or 0) >= 0.25,
+        # people.json says whether the choice was clear; older files only have the margin
+        "clear": bool(data["clear"]) if "clear" in data else (data.get("margin") or 0) >= 0.25,
+        "decided_by": CUE_WORDS.get(str(data.get("decided_by") or "")),
+        "wins": data.get("wins"),
         "choice": recording.person_choice,
         "running": recording.status not in (Status.done.value, Status.failed.value),
     }

@@ -54,6 +54,8 @@ def test_choosing_the_other_person_reruns_for_her(
     assert page.locator("#people .person-box.patient").count() == 1
     text = page.inner_text("#people-choice")
     assert "2 people found" in text and "most frontal, central and largest" in text
+    # the cue that decided and how often the patient led, from people.json, in words
+    assert re.search(r"mostly for being [a-z ]+, ahead on \d+ % of the sampled frames", text)
     first = int(page.locator("#people .person-box.patient").get_attribute("data-person") or -1)
     other = 1 - first
     page.screenshot(path=str(artifacts_dir / "web-people-1.png"), full_page=True)

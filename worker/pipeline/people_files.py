@@ -33,7 +33,7 @@ log = logging.getLogger(__name__)
 
 PEOPLE_JSON = "people.json"
 PEOPLE_FRAME = "people_frame.jpg"
-CLEAR_MARGIN = 0.25  # app/services/people.py reads "clear" the same way
+CLEAR_MARGIN = 0.25  # written as "clear"; app/services/people.py reads it (older files: margin)
 
 
 def as_json(result: PeopleResult) -> dict[str, Any]:
