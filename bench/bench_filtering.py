@@ -6,9 +6,10 @@ Prints tables, raw (``filtering.UNFILTERED``) vs filtered (``FilterParams()`` de
 
 1. resting real hands (../shared/media; still stretches: ``still_stretches``, or a shaken still
    image) -> median frame-to-frame change and per-angle SD pooled over stretches, raw, filtered
-   as in revision 2 (no track-start check) and filtered, on the TUNED clips (settings chosen on
+   as in revision 3 (no hand-fit check) and filtered, on the TUNED clips (settings chosen on
    these: the cube clip and shaken frames of it) and on HELD-OUT ones, separately;
-2. real arm ranges: elbow and shoulder p5–p95 spreads before/after (not flattened), and the
+2. real clips' valid frames (finger angles all finite; the pipeline's valid) revision 3 vs now;
+   real arm ranges: elbow and shoulder p5–p95 spreads before/after (not flattened), and the
    wrist's median frame-to-frame change (a hand fit alternating frame by frame shows there);
 3. synthetic finger closures (0.2 s) and arm cycles (1–2 s) with depth noise matched to the
    real resting noise -> range and peak angular velocity vs the known values (SYNTHETIC);
@@ -47,16 +48,16 @@ from worker.pipeline.kinematics import (  # noqa: E402
 )
 
 FS = 22.0
+INDEX_PIP = ANGLE_NAMES.index("index_pip")
+REV3 = FilterParams(revision=3, fit_check=False)  # before the hand-fit check (round 3)
 # (clip, how): "pipeline" = worker.pipeline.analysis (Pose + Hands, the tested hand), "hands" =
 # MediaPipe Hands alone (the body is out of view in these clips; finger angles need no body),
 # "photo" = a real photo of resting hands, or one frame of a clip ("clip.mp4@seconds"), filmed
 # by a jittering camera (3 s of sub-pixel shifts, 0.2° turns and sensor noise; the hand truly
 # never moves, so the whole clip is a still stretch) through MediaPipe Hands.
 TUNED = [
-    ("seated_reach_grasp_cube_aruco.mp4", "pipeline", "left"),
-    ("seated_reach_grasp_cube_aruco.mp4", "pipeline", "right"),
-    ("seated_reach_grasp_cube_aruco.mp4", "hands", "Left"),
-    ("seated_reach_grasp_cube_aruco.mp4", "hands", "Right"),
+    ("seated_reach_grasp_cube_aruco.mp4", how, h) for how, h in
+    (("pipeline", "left"), ("pipeline", "right"), ("hands", "Left"), ("hands", "Right"))
 ] + [(f"seated_reach_grasp_cube_aruco.mp4@{s}", "photo", h) for s in (0.5, 1.5, 2.5, 3.5, 4.5, 5.5)
      for h in ("Left", "Right")]  # fmt: skip
 HELD_OUT = [
@@ -70,14 +71,13 @@ HELD_OUT = [
     ("single_hand_reaching_360p.mp4", 2.0))]  # fmt: skip
 # HELD_OUT was looked at once with an earlier stillness gate, which was then changed, so it is
 # no longer untouched; these other frames were run only once, at the end, for the report.
-HELD_OUT_FRESH = [
-    ("hands_at_table_overshoulder_1080p.mp4@2.5", "photo", "Left"),
-    ("upper_body_thumbs_up_720p.mp4@1.5", "photo", "Left"),
-    ("upper_body_thumbs_up_720p.mp4@6.5", "photo", "Left"),
-    ("single_hand_reaching_360p.mp4@6.0", "photo", "Left"),
-]
+HELD_OUT_FRESH = [(f"{c}@{s}", "photo", "Left") for c, s in (
+    ("hands_at_table_overshoulder_1080p.mp4", 2.5), ("upper_body_thumbs_up_720p.mp4", 1.5),
+    ("upper_body_thumbs_up_720p.mp4", 6.5), ("single_hand_reaching_360p.mp4", 6.0))]  # fmt: skip
 # v1 and v2 were looked at while building the mode check; these frames were run once at its end,
 # then after the track-start check (chosen on TUNED; its example came from v3: no longer fresh).
+# The hand-fit check's thresholds: no false marks on TUNED; its wrong fits came from v1's
+# thumbs-up pipeline clip and v2's @6.5 (both seen before): neither is held out for it.
 HELD_OUT_V3 = [(f"{c}@{s}", "photo", "Left") for c, s in (
     ("hands_at_table_overshoulder_1080p.mp4", 0.5), ("hands_at_table_overshoulder_1080p.mp4", 3.0),
     ("upper_body_thumbs_up_720p.mp4", 2.5), ("upper_body_thumbs_up_720p.mp4", 5.5),
@@ -192,8 +192,7 @@ def finger_series(data: dict[str, np.ndarray], fp: FilterParams) -> np.ndarray:
 
 def resting(clips: list[tuple[str, str, str]], cache: Path | None, title: str) -> None:
     print(f"\n## Resting real hands, {title}")
-    variants = {"raw": UNFILTERED, "rev2": FilterParams(revision=2, settle_check=False),
-                "filtered": FilterParams()}  # fmt: skip
+    variants = {"raw": UNFILTERED, "rev3": REV3, "filtered": FilterParams()}
     rows: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {k: ([], []) for k in variants}
     n_frames = 0
     for clip, how, hand in clips:
@@ -213,39 +212,45 @@ def resting(clips: list[tuple[str, str, str]], cache: Path | None, title: str) -
             worst.append(max((np.nanstd(ang[a:b], axis=0).max() for a, b in runs), default=np.nan))
         print(
             f"  {clip} ({how}, {hand}): still stretches {runs}; largest angle SD "
-            f"{worst[0]:.1f} -> {worst[2]:.1f} (revision 2 {worst[1]:.1f})"
+            f"{worst[0]:.1f} -> {worst[2]:.1f} (revision 3 {worst[1]:.1f})"
         )
     if not rows["raw"][1]:
         print("  no still stretch found")
         return
     print(f"  {len(rows['raw'][1])} stretches, {n_frames} frames")
-    print(f"  {'angle':12s} {'SD raw':>7s} {'rev2':>7s} {'SD filt':>7s}   (pooled, degrees)")
+    print(f"  {'angle':12s} {'SD raw':>7s} {'rev3':>7s} {'SD filt':>7s}   (pooled, degrees)")
     sd = {k: np.sqrt(np.nanmean(np.array(v[1]), axis=0)) for k, v in rows.items()}
     for i, n in enumerate(FINGER_ANGLES):
-        print(f"  {n:12s} {sd['raw'][i]:7.2f} {sd['rev2'][i]:7.2f} {sd['filtered'][i]:7.2f}")
+        print(f"  {n:12s} {sd['raw'][i]:7.2f} {sd['rev3'][i]:7.2f} {sd['filtered'][i]:7.2f}")
     for k, v in rows.items():
         print(f"  {k:9s} median frame-to-frame change {np.nanmedian(np.concatenate(v[0])):.2f}°, "
               f"largest angle SD {sd[k].max():.2f}°")  # fmt: skip
 
 
 def arm_spreads(cache: Path | None) -> None:
-    print("\n## Real arm ranges: p5–p95 spread, degrees (valid frames)")
     from worker.pipeline.pose.base import PoseSequence
 
+    print("\n## Real clips' frames with every finger angle finite, revision 3 -> now")
+    for clip, how, hand in [c for c in TUNED + HELD_OUT if c[1] != "photo"]:
+        d = load(clip, how, hand, cache)
+        n = [np.isfinite(finger_series(d, fp)).all(axis=1).sum() for fp in (REV3, FilterParams())]
+        print(f"  {clip} {how} {hand}: {n[0]} -> {n[1]} of {len(d['hand_image'])}")
+    print("\n## Real arm ranges: p5–p95 spread, degrees (valid frames)")
     for clip, how, hand in [c for c in TUNED + HELD_OUT if c[1] == "pipeline"]:
         d = load(clip, how, hand, cache)
         seq = PoseSequence(d["times_s"], d["body_world"], d["body_image"], d["body_visibility"],
                            d["hand_world"], d["hand_image"], d["hand_score"],
                            tuple(str(x) for x in d["notes"]), hand, "mediapipe", (0, 0))  # type: ignore[arg-type]  # fmt: skip
         got = [compute_angles(seq, None, params=KinematicsParams(filtering=fp))
-               for fp in (UNFILTERED, FilterParams())]  # fmt: skip
+               for fp in (UNFILTERED, FilterParams(), REV3)]  # fmt: skip
         both = got[0].valid & got[1].valid  # the same frames before and after
         out = [{n: np.ptp(np.percentile(a.values[both, ANGLE_NAMES.index(n)], [5, 95]))
                 for n in ("shoulder", "elbow", "wrist")} for a in got]  # fmt: skip
         step = [np.nanmedian(np.abs(np.diff(a.values[both, ANGLE_NAMES.index("wrist")])))
                 for a in got]  # fmt: skip
         print(f"  {clip} {hand} ({both.sum()} frames valid in both; filtered valid "
-              f"{got[1].valid.sum()}, raw {got[0].valid.sum()}): " + ", ".join(
+              f"{got[1].valid.sum()}, revision 3 {got[2].valid.sum()}, raw "
+              f"{got[0].valid.sum()}): " + ", ".join(
               f"{n} {out[0][n]:.1f} -> {out[1][n]:.1f}" for n in out[0])
               + f"; wrist step {step[0]:.1f} -> {step[1]:.1f}")  # fmt: skip
 
@@ -253,6 +258,16 @@ def arm_spreads(cache: Path | None) -> None:
 def _row(label: str, rng: list[float], peak: list[float], err: list[float]) -> None:
     print(f"  {label:34s} {rng[0]:9.0%} {rng[1]:6.0%} {peak[0]:11.0%} {peak[1]:6.0%} "
           f"{err[0]:11.2f} {err[1]:6.2f}")  # fmt: skip
+
+
+def _kept(got: list[np.ndarray], j: int, truth: np.ndarray) -> tuple[list[float], ...]:
+    """Range (p0.5–p99.5) and peak speed (over 5 frames) of angle ``j`` in each of ``got`` as
+    fractions of the known ``truth`` (T,) degrees', and its RMS error, degrees."""
+    r = [np.nanpercentile(g[:, j], 99.5) - np.nanpercentile(g[:, j], 0.5) for g in got]
+    pk = [np.nanmax(np.abs(g[5:, j] - g[:-5, j])) for g in got]
+    err = [float(np.sqrt(np.nanmean((g[:, j] - truth) ** 2))) for g in got]
+    peak = np.abs(truth[5:] - truth[:-5]).max()
+    return [x / np.ptp(truth) for x in r], [x / peak for x in pk], err
 
 
 def synthetic_motion(depth_noise_m: float) -> None:
@@ -282,14 +297,7 @@ def synthetic_motion(depth_noise_m: float) -> None:
         got = [compute_angles(seq, 0.0, params=KinematicsParams(filtering=fp)).values
                for fp in (UNFILTERED, FilterParams())]  # fmt: skip
         for name, truth in (("index_pip", pip), ("elbow", elbow), ("shoulder", shoulder)):
-            j = ANGLE_NAMES.index(name)
-            rng_t = np.ptp(truth)
-            r = [np.nanpercentile(g[:, j], 99.5) - np.nanpercentile(g[:, j], 0.5) for g in got]
-            pk = [np.nanmax(np.abs(g[5:, j] - g[:-5, j])) * FS / 5 for g in got]
-            peak_t = np.abs(truth[5:] - truth[:-5]).max() * FS / 5
-            err = [np.sqrt(np.nanmean((g[:, j] - truth) ** 2)) for g in got]
-            _row(f"{name} cycle {period:.0f} s", [x / rng_t for x in r], [x / peak_t for x in pk],
-                 err)  # fmt: skip
+            _row(f"{name} cycle {period:.0f} s", *_kept(got, ANGLE_NAMES.index(name), truth))
     # A slow, steady flexion: small 2D steps, the case the 2D stillness gate could mistake.
     for secs in (1.0, 2.0, 4.0):
         base = random_angles(rng)
@@ -298,14 +306,7 @@ def synthetic_motion(depth_noise_m: float) -> None:
         seq = hand_sequence(frames, depth_noise_m, seed=int(secs * 7), body_noise_m=0.002)
         got = [compute_angles(seq, 0.0, params=KinematicsParams(filtering=fp)).values
                for fp in (UNFILTERED, FilterParams())]  # fmt: skip
-        j = ANGLE_NAMES.index("index_pip")
-        rng_t = np.ptp(pip)
-        r = [np.nanpercentile(g[:, j], 99.5) - np.nanpercentile(g[:, j], 0.5) for g in got]
-        pk = [np.nanmax(np.abs(g[5:, j] - g[:-5, j])) * FS / 5 for g in got]
-        pk_t = np.abs(pip[5:] - pip[:-5]).max() * FS / 5
-        err = [np.sqrt(np.nanmean((g[:, j] - pip) ** 2)) for g in got]
-        _row(f"index_pip slow 30° in {secs:.0f} s", [x / rng_t for x in r], [x / pk_t for x in pk],
-             err)  # fmt: skip
+        _row(f"index_pip slow 30° in {secs:.0f} s", *_kept(got, INDEX_PIP, pip))
     print(
         "  (range = p0.5–p99.5 over the known range; peak = the fastest change over 5 frames"
         " (0.23 s) over the known one; 100 % = kept)"

@@ -326,3 +326,75 @@ def test_settling_is_only_looked_for_at_a_track_start() -> None:
     assert not checks.still_after(got, still).any()
     y = np.arange(30.0)[:, None]
     np.testing.assert_array_equal(checks.hold_back(y, got)[:4, 0], [3.0, 3.0, 3.0, 3.0])
+
+
+def _scaled_hand(scale: np.ndarray, x_px: np.ndarray | float = 0.0, seed: int = 12) -> PoseSequence:
+    """A resting hand whose 2D image is scaled about its wrist by ``scale`` (T,) per frame (its
+    3D unchanged), shifted right by ``x_px`` (T,) px, with 0.3 px 2D noise."""
+    seq = hand_sequence([random_angles(np.random.default_rng(9))] * len(scale))
+    img = seq.hand_image
+    wrist = img[:, :1]
+    shift = np.broadcast_to(x_px, scale.shape)[:, None, None] * np.array([1.0, 0.0])
+    noise = np.random.default_rng(seed).normal(0.0, 0.3, img.shape)
+    image = wrist + scale[:, None, None] * (img - wrist) + shift + noise
+    return PoseSequence(**{**seq.__dict__, "hand_image": image})
+
+
+def test_a_palm_doubling_for_ten_frames_on_a_still_hand_is_a_wrong_fit() -> None:
+    scale = np.ones(66)
+    scale[20:30] = 2.0  # another fit of the whole hand, the wrist where it was
+    seq = _scaled_hand(scale)
+    wrong = filtering.wrong_fit(seq.hand_image, np.ones(66, bool), FilterParams())
+    assert np.flatnonzero(wrong).tolist() == list(range(20, 30))
+    doubts = filtering.depth_doubts(seq.hand_world, seq.hand_image, FilterParams())
+    assert doubts[20:30].all() and not doubts[:20].any() and not doubts[30:].any()
+    got = compute_angles(seq, 0.0)
+    assert not got.valid[20:30].any() and got.valid[:20].all() and got.valid[30:].all()
+    off = FilterParams(fit_check=False)  # revision 3: nothing marked
+    assert not filtering.wrong_fit(seq.hand_image, np.ones(66, bool), off).any()
+
+
+def test_two_alternating_fits_keep_the_one_the_track_holds() -> None:
+    scale = np.ones(66)
+    scale[21:41:2] = 1.4  # every other frame, 10 frames: the track's own fit stays the majority
+    wrong = filtering.wrong_fit(_scaled_hand(scale).hand_image, np.ones(66, bool), FilterParams())
+    assert np.flatnonzero(wrong).tolist() == list(range(21, 41, 2))
+
+
+def test_a_wrong_fit_at_the_track_start_takes_the_first_frames_along() -> None:
+    scale = np.ones(66)
+    scale[1:19] = 1.7  # frame 0: the palm detector's rough fit, then a wrong one, then right
+    wrong = filtering.wrong_fit(_scaled_hand(scale).hand_image, np.ones(66, bool), FilterParams())
+    assert np.flatnonzero(wrong).tolist() == list(range(0, 19))
+
+
+@pytest.mark.parametrize("seconds", [0.3, 1.0, 2.0])
+def test_a_hand_smoothly_approaching_the_camera_is_never_doubtful(seconds: float) -> None:
+    # Pure depth movement: the wrist stays put in 2D, the palm grows 1 -> 2 -> 1 smoothly.
+    t = np.arange(88) / FS
+    rise = np.clip((t - 1.0) / seconds, 0, 1) - np.clip((t - 1.0 - 1.5 * seconds) / seconds, 0, 1)
+    seq = _scaled_hand(1.0 + 0.5 * (1 - np.cos(np.pi * rise)))
+    assert not filtering.wrong_fit(seq.hand_image, np.ones(88, bool), FilterParams()).any()
+    assert compute_angles(seq, 0.0).valid.all()
+
+
+@pytest.mark.parametrize("back", [True, False])
+def test_a_quick_turn_of_a_moving_hand_is_kept(back: bool) -> None:
+    # The palm halves in 3 frames (a turn) while the hand moves 40 px a frame (~0.5 palm),
+    # rests 10 frames, turns back while moving on, or back through where it turned.
+    scale = np.interp(np.arange(66), [0, 20, 23, 33, 36, 65], [1, 1, 0.5, 0.5, 1, 1])
+    speed = np.zeros(66)
+    speed[18:23], speed[35:40] = 40.0, -40.0 if back else 40.0
+    seq = _scaled_hand(scale, np.cumsum(speed))
+    assert not filtering.wrong_fit(seq.hand_image, np.ones(66, bool), FilterParams()).any()
+
+
+def test_settings_stored_before_the_fit_check_read_as_without_it() -> None:
+    fit_keys = ("fit_check", "fit_window", "fit_tol", "fit_jump", "fit_still")
+    rev3 = {k: v for k, v in FilterParams(revision=3).as_dict().items() if k not in fit_keys}
+    was = FilterParams(revision=3, fit_check=False)
+    assert filtering.settings_from(rev3) == was == filtering.settings_of({"filtering": rev3})
+    assert filtering.settings_from(rev3) != FilterParams()  # such a reference is refused
+    new = FilterParams(fit_tol=0.2)
+    assert filtering.settings_from({**new.as_dict(), "noise_deg": {}}) == new
+    assert FilterParams().revision == 4 and FilterParams().fit_check

@@ -18,14 +18,11 @@ filtering is offline and zero-phase, per tracked segment of each keypoint series
    not see are replaced by the dominant mode (``filtering_modes``, ``mode_check``).
 
 Before all that, a finger's first frames after its track (re)starts, while MediaPipe's 2D fit
-still converges, are left out of the filter and take the finger's first settled shape where the
-finger is still once settled (``filtering_checks.settling``, ``settle_check``); a frame's
-validity never changes for it.
-
-``depth_doubts`` (``filtering_checks``) marks fingers whose 3D model contradicts the 2D image
-(a bone pointing the other way in the image, a projected length that does not fit, a bone
-length jumping): their angles are not scored on that frame. Settings live in ``FilterParams``
-(written to summary.json and stored in every reference).
+still converges, take the finger's first settled shape where it is still once settled
+(``filtering_checks.settling``); a frame's validity never changes for it. ``depth_doubts``
+marks fingers whose 3D contradicts the 2D image (``filtering_checks``), and whole frames of a
+wrong hand fit (``filtering_fit``; also left out of the filter): not scored. Settings:
+``FilterParams`` (in summary.json and every reference).
 """
 
 from __future__ import annotations
@@ -40,6 +37,7 @@ from scipy.signal import butter, filtfilt
 
 from worker.pipeline import filtering_checks as checks
 from worker.pipeline.filtering_checks import FINGER_JOINTS
+from worker.pipeline.filtering_fit import fit_doubts
 from worker.pipeline.filtering_modes import close_holes, reject_modes, runs, still_lowpass
 
 
@@ -50,8 +48,8 @@ class FilterParams:
     Attributes:
         method: "gated-butterworth" or "none" (raw per-frame angles).
         revision: the filter code's (1: before the mode check, bridged holes and the still
-            stretches' edge handling; 2: before the track-start check), so frames from other
-            code are never compared.
+            stretches' edge handling; 2: before the track-start check; 3: before the hand-fit
+            check), so frames from other code are never compared.
         cutoff_hz: Butterworth cutoff everywhere (keeps a 0.2 s finger closure's peak speed).
         order: Butterworth order (filtfilt doubles it, zero phase).
         still_cutoff_hz: cutoff on stretches where the 2D finger is static.
@@ -78,10 +76,13 @@ class FilterParams:
             fit still converges (``filtering_checks.settling``) by its first settled shape,
             where the finger is still once settled; settle_tolerance (palm lengths),
             settle_frames (at most, per track), settle_window (frames after): its thresholds.
+        fit_check: frames of a wrong whole-hand fit are doubtful and left out of the filter
+            (``filtering_fit.fit_doubts``); fit_window, fit_tol, fit_jump, fit_still: its
+            thresholds (frames; palm sizes; palm sizes; palm sizes per frame).
     """
 
     method: str = "gated-butterworth"
-    revision: int = 3
+    revision: int = 4
     cutoff_hz: float = 6.0
     order: int = 4
     still_cutoff_hz: float = 0.5
@@ -104,6 +105,11 @@ class FilterParams:
     settle_tolerance: float = 0.05
     settle_frames: int = 5
     settle_window: int = 9
+    fit_check: bool = True
+    fit_window: int = 45
+    fit_tol: float = 0.15
+    fit_jump: float = 0.15
+    fit_still: float = 0.1
 
     def __post_init__(self) -> None:
         if self.method not in ("gated-butterworth", "none"):
@@ -128,6 +134,8 @@ def settings_from(block: Mapping[str, Any]) -> FilterParams:
     old = {} if "revision" in block else {"revision": 1, "mode_check": False, "still_bridge": 0}
     if block.get("revision", 1) < 3:
         old["settle_check"] = False
+    if block.get("revision", 1) < 4:
+        old["fit_check"] = False
     return FilterParams(**{**old, **{k: v for k, v in block.items() if k in names}})
 
 
@@ -319,6 +327,7 @@ def filter_hand(
     rel = hand - hand[:, :1]
     out = np.zeros_like(rel)
     out[~ok] = np.nan
+    ok = ok & ~wrong_fit(image, ok, params)  # a wrong fit would pull its neighbours along
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # no frame tracked: NaN palms
         palm3 = float(np.nanmedian(np.linalg.norm(rel[ok, 9], axis=-1)))
@@ -355,8 +364,19 @@ def filter_hand(
 
 def depth_doubts(hand: np.ndarray, image: np.ndarray, params: FilterParams) -> np.ndarray:
     """(T, 5) bool, fingers (FINGER_JOINTS order) whose 3D model, hand (T, 21, 3) m, disagrees
-    with the 2D image (T, 21, 2) px: ``filtering_checks.depth_doubts``."""
-    return checks.depth_doubts(hand, image, params.min_judged, params.max_bone_change)
+    with the 2D image (T, 21, 2) px (``filtering_checks.depth_doubts``), or all five on frames
+    of a wrong hand fit (``wrong_fit``)."""
+    out = checks.depth_doubts(hand, image, params.min_judged, params.max_bone_change)
+    out[wrong_fit(image, np.isfinite(hand).all(axis=(1, 2)), params)] = True
+    return out
+
+
+def wrong_fit(image: np.ndarray, ok: np.ndarray, params: FilterParams) -> np.ndarray:
+    """(T,) bool, frames of a wrong hand fit in image (T, 21, 2) px, ok (T,) bool tracked."""
+    if not params.fit_check:
+        return np.zeros(len(image), dtype=bool)
+    p = params
+    return fit_doubts(image, ok, p.fit_window, p.fit_tol, p.fit_jump, p.fit_still)
 
 
 def noise_deg(raw: np.ndarray, filtered: np.ndarray, names: tuple[str, ...]) -> dict[str, float]:
