@@ -6,9 +6,9 @@ Prints tables, raw (``filtering.UNFILTERED``) vs filtered (``FilterParams()`` de
 
 1. resting real hands (../shared/media; still stretches: ``still_stretches``, or a shaken still
    image) -> median frame-to-frame change and per-angle SD pooled over stretches, raw, filtered
-   as in revision 3 (no hand-fit check) and filtered, on the TUNED clips (settings chosen on
+   as in revision 4 (no 2D test in depth_doubts) and filtered, on the TUNED clips (chosen on
    these: the cube clip and shaken frames of it) and on HELD-OUT ones, separately;
-2. real clips' valid frames (finger angles all finite; the pipeline's valid) revision 3 vs now;
+2. real clips' valid frames (finger angles all finite; the pipeline's valid) revision 4 vs now;
    real arm ranges: elbow and shoulder p5–p95 spreads before/after (not flattened), and the
    wrist's median frame-to-frame change (a hand fit alternating frame by frame shows there);
 3. synthetic finger closures (0.2 s) and arm cycles (1–2 s) with depth noise matched to the
@@ -49,7 +49,7 @@ from worker.pipeline.kinematics import (  # noqa: E402
 
 FS = 22.0
 INDEX_PIP = ANGLE_NAMES.index("index_pip")
-REV3 = FilterParams(revision=3, fit_check=False)  # before the hand-fit check (round 3)
+PREV = FilterParams(revision=4, depth_2d=False)  # before the depth check's 2D test (round 4)
 # (clip, how): "pipeline" = worker.pipeline.analysis (Pose + Hands, the tested hand), "hands" =
 # MediaPipe Hands alone (the body is out of view in these clips; finger angles need no body),
 # "photo" = a real photo of resting hands, or one frame of a clip ("clip.mp4@seconds"), filmed
@@ -192,7 +192,7 @@ def finger_series(data: dict[str, np.ndarray], fp: FilterParams) -> np.ndarray:
 
 def resting(clips: list[tuple[str, str, str]], cache: Path | None, title: str) -> None:
     print(f"\n## Resting real hands, {title}")
-    variants = {"raw": UNFILTERED, "rev3": REV3, "filtered": FilterParams()}
+    variants = {"raw": UNFILTERED, "rev4": PREV, "filtered": FilterParams()}
     rows: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {k: ([], []) for k in variants}
     n_frames = 0
     for clip, how, hand in clips:
@@ -212,16 +212,16 @@ def resting(clips: list[tuple[str, str, str]], cache: Path | None, title: str) -
             worst.append(max((np.nanstd(ang[a:b], axis=0).max() for a, b in runs), default=np.nan))
         print(
             f"  {clip} ({how}, {hand}): still stretches {runs}; largest angle SD "
-            f"{worst[0]:.1f} -> {worst[2]:.1f} (revision 3 {worst[1]:.1f})"
+            f"{worst[0]:.1f} -> {worst[2]:.1f} (revision 4 {worst[1]:.1f})"
         )
     if not rows["raw"][1]:
         print("  no still stretch found")
         return
     print(f"  {len(rows['raw'][1])} stretches, {n_frames} frames")
-    print(f"  {'angle':12s} {'SD raw':>7s} {'rev3':>7s} {'SD filt':>7s}   (pooled, degrees)")
+    print(f"  {'angle':12s} {'SD raw':>7s} {'rev4':>7s} {'SD filt':>7s}   (pooled, degrees)")
     sd = {k: np.sqrt(np.nanmean(np.array(v[1]), axis=0)) for k, v in rows.items()}
     for i, n in enumerate(FINGER_ANGLES):
-        print(f"  {n:12s} {sd['raw'][i]:7.2f} {sd['rev3'][i]:7.2f} {sd['filtered'][i]:7.2f}")
+        print(f"  {n:12s} {sd['raw'][i]:7.2f} {sd['rev4'][i]:7.2f} {sd['filtered'][i]:7.2f}")
     for k, v in rows.items():
         print(f"  {k:9s} median frame-to-frame change {np.nanmedian(np.concatenate(v[0])):.2f}°, "
               f"largest angle SD {sd[k].max():.2f}°")  # fmt: skip
@@ -230,10 +230,10 @@ def resting(clips: list[tuple[str, str, str]], cache: Path | None, title: str) -
 def arm_spreads(cache: Path | None) -> None:
     from worker.pipeline.pose.base import PoseSequence
 
-    print("\n## Real clips' frames with every finger angle finite, revision 3 -> now")
+    print("\n## Real clips' frames with every finger angle finite, revision 4 -> now")
     for clip, how, hand in [c for c in TUNED + HELD_OUT if c[1] != "photo"]:
         d = load(clip, how, hand, cache)
-        n = [np.isfinite(finger_series(d, fp)).all(axis=1).sum() for fp in (REV3, FilterParams())]
+        n = [np.isfinite(finger_series(d, fp)).all(axis=1).sum() for fp in (PREV, FilterParams())]
         print(f"  {clip} {how} {hand}: {n[0]} -> {n[1]} of {len(d['hand_image'])}")
     print("\n## Real arm ranges: p5–p95 spread, degrees (valid frames)")
     for clip, how, hand in [c for c in TUNED + HELD_OUT if c[1] == "pipeline"]:
@@ -242,14 +242,14 @@ def arm_spreads(cache: Path | None) -> None:
                            d["hand_world"], d["hand_image"], d["hand_score"],
                            tuple(str(x) for x in d["notes"]), hand, "mediapipe", (0, 0))  # type: ignore[arg-type]  # fmt: skip
         got = [compute_angles(seq, None, params=KinematicsParams(filtering=fp))
-               for fp in (UNFILTERED, FilterParams(), REV3)]  # fmt: skip
+               for fp in (UNFILTERED, FilterParams(), PREV)]  # fmt: skip
         both = got[0].valid & got[1].valid  # the same frames before and after
         out = [{n: np.ptp(np.percentile(a.values[both, ANGLE_NAMES.index(n)], [5, 95]))
                 for n in ("shoulder", "elbow", "wrist")} for a in got]  # fmt: skip
         step = [np.nanmedian(np.abs(np.diff(a.values[both, ANGLE_NAMES.index("wrist")])))
                 for a in got]  # fmt: skip
         print(f"  {clip} {hand} ({both.sum()} frames valid in both; filtered valid "
-              f"{got[1].valid.sum()}, revision 3 {got[2].valid.sum()}, raw "
+              f"{got[1].valid.sum()}, revision 4 {got[2].valid.sum()}, raw "
               f"{got[0].valid.sum()}): " + ", ".join(
               f"{n} {out[0][n]:.1f} -> {out[1][n]:.1f}" for n in out[0])
               + f"; wrist step {step[0]:.1f} -> {step[1]:.1f}")  # fmt: skip

@@ -32,19 +32,9 @@ def hand_sequence(
     noisy[:, 1:, 2] += rng.normal(0.0, depth_noise_m, (T, 20))
     body = body + rng.normal(0.0, body_noise_m, body.shape)
     noisy[:, 0] = body[:, 5]  # the hand's wrist on the body's (right) wrist
-    return PoseSequence(
-        times_s=np.arange(T) / FS,
-        body_world=body,
-        body_image=body[..., :2] * 1000.0 + 500.0,
-        body_visibility=np.ones((T, 8)),
-        hand_world=noisy,
-        hand_image=image,
-        hand_score=np.ones(T),
-        notes=("",) * T,
-        hand="right",
-        backend="synthetic",
-        image_size=(1920, 1080),
-    )
+    body_image = body[..., :2] * 1000.0 + 500.0
+    return PoseSequence(np.arange(T) / FS, body, body_image, np.ones((T, 8)), noisy, image,
+                        np.ones(T), ("",) * T, "right", "synthetic", (1920, 1080))  # fmt: skip
 
 
 def test_segments_bridge_short_gaps_only() -> None:
@@ -92,12 +82,10 @@ def test_resting_hand_with_depth_noise_reads_steady() -> None:
     seq = hand_sequence([rest] * 88, depth_noise_m=0.001, seed=1)
     raw = compute_angles(seq, 0.0, params=KinematicsParams(filtering=UNFILTERED))
     got = compute_angles(seq, 0.0)
-    fingers = slice(0, 14)
-    raw_sd = np.nanstd(raw.values[:, fingers], axis=0)
-    sd = np.nanstd(got.values[:, fingers], axis=0)
+    raw_sd, sd = np.nanstd(raw.values[:, :14], axis=0), np.nanstd(got.values[:, :14], axis=0)
     assert raw_sd.max() > 4.0  # the noise is real...
     assert (sd <= 0.5 * raw_sd).all() and sd.max() < 2.5  # ...and the still 2D hand removes it
-    assert np.median(np.abs(np.diff(got.values[:, fingers], axis=0))) < 0.1
+    assert np.median(np.abs(np.diff(got.values[:, :14], axis=0))) < 0.1
     noise = got.filtering["noise_deg"]
     assert set(noise) == set(ANGLE_NAMES)
     assert noise["index_dip"] == pytest.approx(raw_sd[2], rel=0.4)
@@ -142,8 +130,7 @@ def test_interpolated_frames_are_not_measured() -> None:
 
 
 def test_a_finger_whose_3d_contradicts_the_2d_is_not_scored() -> None:
-    rest = random_angles(np.random.default_rng(7))
-    seq = hand_sequence([rest] * 30)
+    seq = hand_sequence([random_angles(np.random.default_rng(7))] * 30)
     # Frame 5: the index finger's 3D model points its distal bones the other way in x, y.
     seq.hand_world[5, 6:9, :2] = 2 * seq.hand_world[5, 5, :2] - seq.hand_world[5, 6:9, :2]
     doubts = filtering.depth_doubts(seq.hand_world, seq.hand_image, FilterParams())
@@ -157,9 +144,8 @@ def test_a_finger_whose_3d_contradicts_the_2d_is_not_scored() -> None:
 
 def test_noise_figure_is_the_robust_sd_of_the_residual() -> None:
     rng = np.random.default_rng(8)
-    clean = np.zeros((4000, 2))
-    raw = clean + rng.normal(0.0, [1.0, 3.0], (4000, 2))
-    out = filtering.noise_deg(raw, clean, ("a", "b"))
+    raw = rng.normal(0.0, [1.0, 3.0], (4000, 2))
+    out = filtering.noise_deg(raw, np.zeros((4000, 2)), ("a", "b"))
     assert out["a"] == pytest.approx(1.0, rel=0.05) and out["b"] == pytest.approx(3.0, rel=0.05)
 
 
@@ -168,10 +154,9 @@ def test_settings_round_trip_and_old_summaries_read_as_unfiltered() -> None:
     assert filtering.settings_from({**p.as_dict(), "noise_deg": {}}) == p
     assert filtering.settings_of({"angles": {}}) == UNFILTERED
     assert filtering.settings_of({"filtering": p.as_dict()}) == p
-    with pytest.raises(ValueError):
-        FilterParams(method="kalman")
-    with pytest.raises(ValueError):
-        FilterParams(still_cutoff_hz=8.0)
+    for bad in ({"method": "kalman"}, {"still_cutoff_hz": 8.0}):
+        with pytest.raises(ValueError):
+            FilterParams(**bad)  # type: ignore[arg-type]
 
 
 def _flipped(seq: PoseSequence, frames: slice, angles: dict[str, float]) -> PoseSequence:
@@ -202,8 +187,7 @@ def test_a_depth_mode_on_a_still_finger_is_replaced_by_the_dominant_one() -> Non
 def test_a_real_closing_finger_with_the_same_jump_is_kept() -> None:
     # The same 45° change for 20 frames, but the finger really closes (its 2D moves too).
     rest = dict(random_angles(np.random.default_rng(9)), index_pip=30.0)
-    T = 88
-    pip = _closing(T, 38, 0.2, 30.0, 75.0) - _closing(T, 60, 0.2, 0.0, 45.0)
+    pip = _closing(88, 38, 0.2, 30.0, 75.0) - _closing(88, 60, 0.2, 0.0, 45.0)
     seq = hand_sequence([dict(rest, index_pip=float(p)) for p in pip], 0.0005, seed=3)
     got = compute_angles(seq, 0.0).values[:, INDEX_PIP]
     np.testing.assert_allclose(np.nanmedian(got[45:58]), 75.0, atol=2.0)
@@ -277,24 +261,20 @@ def _settling_hand(restart: int | None = None) -> tuple[PoseSequence, dict[str, 
     optionally the track is lost for 5 frames at ``restart`` and settles the same way again."""
     rest = dict(random_angles(np.random.default_rng(12)), little_pip=30.0)
     pip = np.full(88, 30.0)
-    starts = [0] if restart is None else [0, restart + 5]
-    for s in starts:
+    for s in [0] if restart is None else [0, restart + 5]:
         pip[s : s + 5] = [75.0, 66.0, 57.0, 48.0, 39.0]
     seq = hand_sequence([dict(rest, little_pip=float(p)) for p in pip], 0.0005, seed=4)
     if restart is not None:
         lost = slice(restart, restart + 5)
-        seq.hand_world[lost] = np.nan
-        seq.hand_image[lost] = np.nan
-        seq.hand_score[lost] = 0.0
+        seq.hand_world[lost], seq.hand_image[lost], seq.hand_score[lost] = np.nan, np.nan, 0.0
     return seq, rest
 
 
 @pytest.mark.parametrize("restart", [None, 40])
 def test_a_track_start_still_settling_takes_its_settled_shape(restart: int | None) -> None:
     seq, _ = _settling_hand(restart)
-    before = compute_angles(
-        seq, 0.0, params=KinematicsParams(filtering=FilterParams(settle_check=False))
-    )
+    off = KinematicsParams(filtering=FilterParams(settle_check=False))
+    before = compute_angles(seq, 0.0, params=off)
     assert before.values[0, LITTLE_PIP] > 50.0  # without the check the settling is read
     got = compute_angles(seq, 0.0)
     frames = got.valid if restart is None else np.r_[0:restart, restart + 5 : 88]
@@ -328,12 +308,30 @@ def test_settling_is_only_looked_for_at_a_track_start() -> None:
     np.testing.assert_array_equal(checks.hold_back(y, got)[:4, 0], [3.0, 3.0, 3.0, 3.0])
 
 
+THUMB_IP, THUMB_TIP = filtering.FINGER_JOINTS["thumb"][-2:]
+
+
+@pytest.mark.parametrize(("jump", "turn"), [(2.0, 1.0), (1.0, 1.0), (1.0, 0.3)])
+def test_a_thumb_tip_bone_is_doubtful_where_its_3d_length_jumps_alone(jump, turn) -> None:
+    # ±30 % 3D noise on the tip bone (IP to tip); frames 10-15: its 3D length doubled (the
+    # image unchanged), or both foreshortened to 0.3 by a turn (MediaPipe's 3D follows).
+    f3, f2 = 1.0 + np.random.default_rng(3).uniform(-0.3, 0.3, 30), np.ones(30)
+    f3[10:16], f2[10:16] = (jump if jump > 1 else turn * f3[10:16]), turn
+    seq = hand_sequence([random_angles(np.random.default_rng(7))] * 30)
+    for a, f in ((seq.hand_world, f3), (seq.hand_image, f2)):
+        a[:, THUMB_TIP] = a[:, THUMB_IP] + f[:, None] * (a[:, THUMB_TIP] - a[:, THUMB_IP])
+    doubts = filtering.depth_doubts(seq.hand_world, seq.hand_image, FilterParams())
+    assert np.flatnonzero(doubts[:, 0]).tolist() == (list(range(10, 16)) if jump > 1 else [])
+    assert not doubts[:, 1:].any()
+    old = filtering.depth_doubts(seq.hand_world, seq.hand_image, FilterParams(depth_2d=False))
+    assert old[10:16, 0].all() == (jump > 1 or turn < 1)  # revision 4 took the turn for a jump
+
+
 def _scaled_hand(scale: np.ndarray, x_px: np.ndarray | float = 0.0, seed: int = 12) -> PoseSequence:
     """A resting hand whose 2D image is scaled about its wrist by ``scale`` (T,) per frame (its
     3D unchanged), shifted right by ``x_px`` (T,) px, with 0.3 px 2D noise."""
     seq = hand_sequence([random_angles(np.random.default_rng(9))] * len(scale))
-    img = seq.hand_image
-    wrist = img[:, :1]
+    img, wrist = seq.hand_image, seq.hand_image[:, :1]
     shift = np.broadcast_to(x_px, scale.shape)[:, None, None] * np.array([1.0, 0.0])
     noise = np.random.default_rng(seed).normal(0.0, 0.3, img.shape)
     image = wrist + scale[:, None, None] * (img - wrist) + shift + noise
@@ -348,24 +346,24 @@ def test_a_palm_doubling_for_ten_frames_on_a_still_hand_is_a_wrong_fit() -> None
     assert np.flatnonzero(wrong).tolist() == list(range(20, 30))
     doubts = filtering.depth_doubts(seq.hand_world, seq.hand_image, FilterParams())
     assert doubts[20:30].all() and not doubts[:20].any() and not doubts[30:].any()
+    ok = np.arange(66) != 19  # a frame under the hand-score threshold: the same tracks in both
+    got = filtering.depth_doubts(seq.hand_world, seq.hand_image, FilterParams(), ok).any(axis=1)
+    assert (got == filtering.wrong_fit(seq.hand_image, ok, FilterParams())).all()
     got = compute_angles(seq, 0.0)
     assert not got.valid[20:30].any() and got.valid[:20].all() and got.valid[30:].all()
     off = FilterParams(fit_check=False)  # revision 3: nothing marked
     assert not filtering.wrong_fit(seq.hand_image, np.ones(66, bool), off).any()
 
 
-def test_two_alternating_fits_keep_the_one_the_track_holds() -> None:
-    scale = np.ones(66)
-    scale[21:41:2] = 1.4  # every other frame, 10 frames: the track's own fit stays the majority
-    wrong = filtering.wrong_fit(_scaled_hand(scale).hand_image, np.ones(66, bool), FilterParams())
-    assert np.flatnonzero(wrong).tolist() == list(range(21, 41, 2))
-
-
-def test_a_wrong_fit_at_the_track_start_takes_the_first_frames_along() -> None:
-    scale = np.ones(66)
-    scale[1:19] = 1.7  # frame 0: the palm detector's rough fit, then a wrong one, then right
-    wrong = filtering.wrong_fit(_scaled_hand(scale).hand_image, np.ones(66, bool), FilterParams())
-    assert np.flatnonzero(wrong).tolist() == list(range(0, 19))
+# Every other frame for 10 frames: the track's own fit stays the majority. At the track start:
+# frame 0 the palm detector's rough fit, then a wrong one, then right: it takes frame 0 along.
+@pytest.mark.parametrize(("at", "k", "wrong"), [(np.s_[21:41:2], 1.4, range(21, 41, 2)),
+                                                (np.s_[1:19], 1.7, range(19))])  # fmt: skip
+def test_two_fits_keep_the_one_the_track_holds(at: slice, k: float, wrong: range) -> None:
+    scales = np.ones(66)
+    scales[at] = k
+    got = filtering.wrong_fit(_scaled_hand(scales).hand_image, np.ones(66, bool), FilterParams())
+    assert np.flatnonzero(got).tolist() == list(wrong)
 
 
 @pytest.mark.parametrize("seconds", [0.3, 1.0, 2.0])
@@ -397,4 +395,6 @@ def test_settings_stored_before_the_fit_check_read_as_without_it() -> None:
     assert filtering.settings_from(rev3) != FilterParams()  # such a reference is refused
     new = FilterParams(fit_tol=0.2)
     assert filtering.settings_from({**new.as_dict(), "noise_deg": {}}) == new
-    assert FilterParams().revision == 4 and FilterParams().fit_check
+    assert FilterParams().revision == 5 and FilterParams().fit_check
+    rev4 = {k: v for k, v in FilterParams(revision=4).as_dict().items() if k != "depth_2d"}
+    assert filtering.settings_from(rev4) == FilterParams(revision=4, depth_2d=False)

@@ -37,6 +37,7 @@ from scipy.signal import butter, filtfilt
 
 from worker.pipeline import filtering_checks as checks
 from worker.pipeline.filtering_checks import FINGER_JOINTS
+from worker.pipeline.filtering_checks import noise_deg as noise_deg  # kinematics' name for it
 from worker.pipeline.filtering_fit import fit_doubts
 from worker.pipeline.filtering_modes import close_holes, reject_modes, runs, still_lowpass
 
@@ -49,7 +50,8 @@ class FilterParams:
         method: "gated-butterworth" or "none" (raw per-frame angles).
         revision: the filter code's (1: before the mode check, bridged holes and the still
             stretches' edge handling; 2: before the track-start check; 3: before the hand-fit
-            check), so frames from other code are never compared.
+            check; 4: before the depth check's 2D test), so frames from other code are never
+            compared.
         cutoff_hz: Butterworth cutoff everywhere (keeps a 0.2 s finger closure's peak speed).
         order: Butterworth order (filtfilt doubles it, zero phase).
         still_cutoff_hz: cutoff on stretches where the 2D finger is static.
@@ -63,9 +65,10 @@ class FilterParams:
             movement makes about ``still_window`` centred windows move, one 2D glitch only 1-2.
         hampel_window: frames in the outlier window (odd); hampel_sigmas: robust SDs allowed.
         max_gap: longest run of missing frames bridged inside a track, frames.
-        depth_check: mark fingers whose 3D disagrees with the 2D (``depth_doubts``).
+        depth_check: mark fingers whose 3D disagrees with the 2D (``depth_doubts``);
+            depth_2d: see max_bone_change.
         max_bone_change: a bone whose 3D length differs from its recording median by more than
-            this fraction is doubtful.
+            this fraction is doubtful (with ``depth_2d``: where its 2D length did not change so).
         min_judged: a bone's direction is compared between 2D and 3D only where it is at least
             this many palm lengths long in both (shorter = pointing at the camera).
         mode_check: on still 2D stretches, replace frames whose 3D finger sits in a second
@@ -82,7 +85,7 @@ class FilterParams:
     """
 
     method: str = "gated-butterworth"
-    revision: int = 4
+    revision: int = 5
     cutoff_hz: float = 6.0
     order: int = 4
     still_cutoff_hz: float = 0.5
@@ -96,6 +99,7 @@ class FilterParams:
     max_gap: int = 3
     depth_check: bool = True
     max_bone_change: float = 0.5
+    depth_2d: bool = True
     min_judged: float = 0.3
     mode_check: bool = True
     mode_sigmas: float = 4.0
@@ -136,6 +140,8 @@ def settings_from(block: Mapping[str, Any]) -> FilterParams:
         old["settle_check"] = False
     if block.get("revision", 1) < 4:
         old["fit_check"] = False
+    if block.get("revision", 1) < 5:
+        old["depth_2d"] = False
     return FilterParams(**{**old, **{k: v for k, v in block.items() if k in names}})
 
 
@@ -362,12 +368,17 @@ def filter_hand(
     return out
 
 
-def depth_doubts(hand: np.ndarray, image: np.ndarray, params: FilterParams) -> np.ndarray:
+def depth_doubts(
+    hand: np.ndarray, image: np.ndarray, params: FilterParams, ok: np.ndarray | None = None
+) -> np.ndarray:
     """(T, 5) bool, fingers (FINGER_JOINTS order) whose 3D model, hand (T, 21, 3) m, disagrees
     with the 2D image (T, 21, 2) px (``filtering_checks.depth_doubts``), or all five on frames
-    of a wrong hand fit (``wrong_fit``)."""
-    out = checks.depth_doubts(hand, image, params.min_judged, params.max_bone_change)
-    out[wrong_fit(image, np.isfinite(hand).all(axis=(1, 2)), params)] = True
+    of a wrong hand fit (``wrong_fit``) in the tracks of ok (T,) bool (default: every frame
+    with a hand; pass ``filter_hand``'s, so both draw the same track boundaries)."""
+    out = checks.depth_doubts(hand, image, params.min_judged, params.max_bone_change,
+                              params.depth_2d)  # fmt: skip
+    tracked = np.isfinite(hand).all(axis=(1, 2))
+    out[wrong_fit(image, tracked if ok is None else ok & tracked, params)] = True
     return out
 
 
@@ -377,22 +388,3 @@ def wrong_fit(image: np.ndarray, ok: np.ndarray, params: FilterParams) -> np.nda
         return np.zeros(len(image), dtype=bool)
     p = params
     return fit_doubts(image, ok, p.fit_window, p.fit_tol, p.fit_jump, p.fit_still)
-
-
-def noise_deg(raw: np.ndarray, filtered: np.ndarray, names: tuple[str, ...]) -> dict[str, float]:
-    """Per-angle noise figure: robust SD (1.4826 × MAD) of raw − filtered angles, degrees.
-
-    Args:
-        raw, filtered: (T, A) degrees (rows where either is NaN are ignored); names: A names.
-
-    Returns:
-        {name: degrees}; NaN where no frame has both.
-    """
-    resid = np.asarray(raw, dtype=float) - np.asarray(filtered, dtype=float)
-    out: dict[str, float] = {}
-    for i, name in enumerate(names):
-        r = resid[:, i][np.isfinite(resid[:, i])]
-        out[name] = (
-            float(round(1.4826 * np.median(np.abs(r - np.median(r))), 2)) if r.size else np.nan
-        )
-    return out

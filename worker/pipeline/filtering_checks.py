@@ -36,7 +36,11 @@ FINGER_BONES: dict[str, tuple[tuple[int, int], ...]] = {
 
 
 def depth_doubts(
-    hand: np.ndarray, image: np.ndarray, min_judged: float, max_bone_change: float
+    hand: np.ndarray,
+    image: np.ndarray,
+    min_judged: float,
+    max_bone_change: float,
+    with_2d: bool = True,
 ) -> np.ndarray:
     """Fingers whose 3D model disagrees with the 2D image, per frame.
 
@@ -50,7 +54,11 @@ def depth_doubts(
         its bones (a) points the other way in the image than its 3D model's projection does
         (both at least ``min_judged`` palm lengths long, so neither is pointing at the camera),
         or (b) has a 3D length more than ``max_bone_change`` away from its median over the
-        recording (the model's depth for it jumped).
+        recording (the model's depth for it jumped) and, with ``with_2d``, its 3D length's
+        ratio to its median differs from its 2D length's (relative to the palm) by a factor of
+        more than ``1 + max_bone_change`` too: the image did not see the change. The thumb's
+        tip bone is foreshortened as it turns and MediaPipe's 3D length follows the image
+        (p99 60-90 % off its median on clean real clips, 2D alike): not a depth jump.
     """
     T = len(hand)
     out = np.zeros((T, len(FINGER_BONES)), dtype=bool)
@@ -68,7 +76,11 @@ def depth_doubts(
                 judged = (n3 > min_judged * palm3) & (n2 > min_judged * palm2)
                 flipped = judged & ((v3 * v2).sum(-1) < 0)
                 length = np.linalg.norm(hand[:, c] - hand[:, p], axis=-1)
-                jump = np.abs(length / np.nanmedian(length) - 1) > max_bone_change
+                r3 = length / np.nanmedian(length)
+                jump = np.abs(r3 - 1) > max_bone_change
+                if with_2d:
+                    r2 = n2 / palm2 / np.nanmedian(n2 / palm2)
+                    jump &= np.abs(np.log(r3 / r2)) > np.log1p(max_bone_change)
                 out[:, f] |= flipped | (jump & np.isfinite(length))
     return out
 
@@ -123,4 +135,23 @@ def hold_back(y: np.ndarray, mask: np.ndarray) -> np.ndarray:
     for s, e in runs(mask):
         if e < len(y):
             out[s:e] = y[e]
+    return out
+
+
+def noise_deg(raw: np.ndarray, filtered: np.ndarray, names: tuple[str, ...]) -> dict[str, float]:
+    """Per-angle noise figure: robust SD (1.4826 × MAD) of raw − filtered angles, degrees.
+
+    Args:
+        raw, filtered: (T, A) degrees (rows where either is NaN are ignored); names: A names.
+
+    Returns:
+        {name: degrees}; NaN where no frame has both.
+    """
+    resid = np.asarray(raw, dtype=float) - np.asarray(filtered, dtype=float)
+    out: dict[str, float] = {}
+    for i, name in enumerate(names):
+        r = resid[:, i][np.isfinite(resid[:, i])]
+        out[name] = (
+            float(round(1.4826 * np.median(np.abs(r - np.median(r))), 2)) if r.size else np.nan
+        )
     return out

@@ -242,7 +242,9 @@ def compute_angles(
         )
     doubtful = np.zeros((len(pose), len(filtering.FINGER_JOINTS)), dtype=bool)
     if fp.depth_check:
-        doubtful = filtering.depth_doubts(pose.hand_world, pose.hand_image, fp)
+        # the same tracks as filter_hand's (a low-score frame splits a track in both)
+        hand_ok = measured & (pose.hand_score >= params.min_hand_score)
+        doubtful = filtering.depth_doubts(pose.hand_world, pose.hand_image, fp, hand_ok)
         for f, name in enumerate(filtering.FINGER_JOINTS):
             values[np.ix_(doubtful[:, f], np.array(_FINGER_COLUMNS[name]))] = np.nan
     side = [BODY_INDEX[f"{pose.hand}_{j}"] for j in ("shoulder", "elbow", "wrist")]
