@@ -22,6 +22,7 @@ import numpy as np
 
 from worker.pipeline import decode, video
 from worker.pipeline.analyze_file import calibrate
+from worker.pipeline.calibration.boxnet import segment_box_net
 from worker.pipeline.calibration.scenes import SceneParams, paint_arm, render_scene
 from worker.pipeline.pose.base import create_estimator
 from worker.pipeline.video import TIMELINE_FPS
@@ -58,6 +59,15 @@ def main() -> None:
         cal = calibrate(clip, info)
         calib_s = time.perf_counter() - t0
 
+        # The learned mask runs only where the colour mask takes a table for the box; time it
+        # as if every sampled frame needed it (first call: torch import and weights included).
+        sampled = [f.rgb for f in decode.iter_frames(clip, info, stop_index=30)]
+        sampled = sampled[: int(cal.details.get("frames_used", 30))]
+        t0 = time.perf_counter()
+        for rgb in sampled:
+            segment_box_net(rgb)
+        net_s = time.perf_counter() - t0
+
         est = create_estimator(args.backend)
         frames = [f.rgb for f in decode.iter_frames(clip, info, stop_index=args.pose_frames)]
         est.reset()
@@ -77,8 +87,10 @@ def main() -> None:
         ("calibration frames used", str(cal.details.get("frames_used"))),
         ("calibration s (decode + masks + fit)", f"{calib_s:.2f}"),
         ("  of which masks + fit s", f"{cal.details.get('seconds', float('nan')):.2f}"),
+        (f"learned mask on all {len(sampled)} frames s (worst case)", f"{net_s:.2f}"),
         (f"pose s ({args.backend}, 1 process, {per_frame * 1000:.0f} ms/frame)", f"{pose_s:.1f}"),
         ("calibration / pose", f"{100 * calib_s / pose_s:.1f} %  (target <= 10 %)"),
+        ("  with the learned mask on every frame", f"{100 * (calib_s + net_s) / pose_s:.1f} %"),
     ]
     width = max(len(k) for k, _ in rows)
     for k, v in rows:

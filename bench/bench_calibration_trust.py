@@ -9,6 +9,11 @@ step of margin (the trusted sample is small). The
 HELD-OUT seeds (never used to choose anything) are then reported with that threshold:
 coverage (trusted / all), median and max |pitch error| and box-mask IoU among the trusted.
 
+Each scene also falls in one failure bucket (``bucket``), printed per set and split by table
+(a wooden table — one inside the wood-colour segmenter's band — or another): no box found,
+bad mask (the voted segmentation's IoU with the true mask < 0.85), fit wrong (|pitch error|
+> 3° on a good mask), right but untrusted, trusted (and trusted but wrong).
+
     .venv/bin/python bench/bench_calibration_trust.py [--tune 80] [--held-out 40] [--frames 6]
         [--jsonl rows.jsonl]
 """
@@ -29,18 +34,47 @@ from worker.pipeline.calibration import calibrate_frames
 from worker.pipeline.calibration.automatic import AUTO_TRUST_CONFIDENCE, box_trust
 from worker.pipeline.calibration.box import BoxPose
 from worker.pipeline.calibration.boxfit import render_silhouette
-from worker.pipeline.calibration.scenes import WIDE, render_scene
+from worker.pipeline.calibration.masks import ConsensusParams, consensus, create_segmenter, iou
+from worker.pipeline.calibration.scenes import WIDE, Scene, render_scene
+from worker.pipeline.calibration.wood import WoodColorParams, in_wood_band
 from worker.pipeline.errors import CalibrationError
 
 HELD_OUT_BASE = 100_000  # held-out seeds start here; tuning seeds are 0..N-1
 BANDS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.01)
 THRESHOLDS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+BAD_MASK_IOU = 0.85  # a voted mask below this IoU with the truth is a segmentation failure
+WRONG_DEG = 3.0  # |pitch error| above this on a good mask is a fit failure
+BUCKETS = ("trusted", "trusted but wrong", "right, untrusted", "fit wrong", "bad mask",
+           "no box found")  # fmt: skip
+
+
+def segmentation_iou(scene: Scene) -> float:
+    """IoU of the default segmenter's voted box mask with the true one (0: none voted)."""
+    seg = create_segmenter("wood_color")
+    try:
+        con = consensus([seg.segment(f) for f in scene.frames], ConsensusParams())
+    except CalibrationError:
+        return 0.0
+    return iou(con.box, scene.mask > 0)
+
+
+def bucket(row: dict[str, Any], threshold: float) -> str:
+    """The one failure bucket of a measured scene (``BUCKETS``)."""
+    if "failed" in row:
+        return "no box found"
+    if row["other_rules_ok"] and row["confidence"] >= threshold:
+        return "trusted" if row["err"] <= WRONG_DEG else "trusted but wrong"
+    if row["seg_iou"] < BAD_MASK_IOU:
+        return "bad mask"
+    return "fit wrong" if row["err"] > WRONG_DEG else "right, untrusted"
 
 
 def measure(seed: int, n_frames: int) -> dict[str, Any]:
     scene = render_scene(seed, WIDE, n_frames=n_frames)
     truth_p, truth_r = scene.camera.pitch_deg, scene.camera.roll_deg
-    row: dict[str, Any] = {"seed": seed, "pitch": truth_p, "roll": truth_r}
+    row: dict[str, Any] = {"seed": seed, "pitch": truth_p, "roll": truth_r,
+                           "wooden_table": in_wood_band(scene.table_rgb, WoodColorParams()),
+                           "seg_iou": segmentation_iou(scene)}  # fmt: skip
     t0 = time.perf_counter()
     try:
         cal = calibrate_frames(list(enumerate(scene.frames)), "auto")
@@ -66,6 +100,7 @@ def measure(seed: int, n_frames: int) -> dict[str, Any]:
         "fit_iou": d.get("fit_iou"),
         "cut": d.get("box_cut_by_frame"),
         "kept": d.get("frames_kept"),
+        "learned_mask": d.get("colour_prior_took_table"),
         "other_rules_ok": not others,
         "iou": iou,
         "seconds": time.perf_counter() - t0,
@@ -103,6 +138,17 @@ def trusted_stats(rows: list[dict[str, Any]], threshold: float) -> dict[str, flo
     }
 
 
+def bucket_table(rows: list[dict[str, Any]], title: str) -> None:
+    print(f"\n{title}: failure buckets at AUTO_TRUST_CONFIDENCE = {AUTO_TRUST_CONFIDENCE}")
+    print(f"{'bucket':>18} {'all':>5} {'wooden':>7} {'other':>6}")
+    for name in BUCKETS:
+        sel = [r for r in rows if bucket(r, AUTO_TRUST_CONFIDENCE) == name]
+        wood = sum(r["wooden_table"] for r in sel)
+        print(f"{name:>18} {len(sel):>5} {wood:>7} {len(sel) - wood:>6}")
+    wood = sum(r["wooden_table"] for r in rows)
+    print(f"{'(scenes)':>18} {len(rows):>5} {wood:>7} {len(rows) - wood:>6}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--tune", type=int, default=80)
@@ -130,7 +176,9 @@ def main() -> None:
     margin = None if chosen is None else THRESHOLDS[min(THRESHOLDS.index(chosen) + 1, 8)]
     print(f"\nlowest threshold with p95 <= 3° on tuning: {chosen}; with one step of margin: "
           f"{margin} (shipped: AUTO_TRUST_CONFIDENCE = {AUTO_TRUST_CONFIDENCE})")  # fmt: skip
+    bucket_table(tune, "TUNING")
     band_table(held, f"HELD-OUT scenes (seeds {HELD_OUT_BASE}.., never tuned on)")
+    bucket_table(held, "HELD-OUT")
     st = trusted_stats(held, AUTO_TRUST_CONFIDENCE)
     print(f"\nheld-out at {AUTO_TRUST_CONFIDENCE}: trusted {st['trusted']}/{len(held)} "
           f"({st['coverage']:.0%}), median |e| {st['median_err']:.2f}°, p95 {st['p95_err']:.2f}°, "

@@ -133,6 +133,20 @@ def _start_heartbeat(sender: Any = None, **_: Any) -> None:
     threading.Thread(target=_heartbeat_loop, args=(name, _stop), daemon=True).start()
 
 
+@signals.worker_ready.connect
+def _preload_torch(**_: Any) -> None:
+    """Import torch once, in the background, when the worker starts: the learned box mask
+    (calibration/boxnet.py) would otherwise pay its ~1 s import inside the first calibration."""
+
+    def load() -> None:
+        try:
+            import torch  # noqa: F401
+        except ImportError:  # the box net then says so when used
+            log.warning("torch is not importable; the learned box mask is unavailable")
+
+    threading.Thread(target=load, name="preload-torch", daemon=True).start()
+
+
 @signals.worker_shutdown.connect
 def _stop_heartbeat(**_: Any) -> None:
     _stop.set()

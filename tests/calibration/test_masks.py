@@ -73,3 +73,25 @@ def test_no_box_raises() -> None:
 def test_unknown_segmenter() -> None:
     with pytest.raises(CalibrationError, match="Unknown box segmenter"):
         create_segmenter("nope")
+
+
+def test_a_frame_filling_colour_mask_is_taken_for_a_table() -> None:
+    from worker.pipeline.calibration.wood import WoodColorParams, looks_like_table
+
+    p = WoodColorParams()
+    box = np.zeros((90, 160), bool)
+    box[40:70, 40:120] = True  # a box: 17 % of the frame, clear of its edges
+    cut = np.zeros((90, 160), bool)
+    cut[50:, 100:] = True  # a box cut off by the bottom right corner: two edges, 17 %
+    table = np.zeros((90, 160), bool)
+    table[30:, :] = True  # the lower two thirds of the frame: three edges
+    small_table = np.zeros((90, 160), bool)
+    small_table[70:, :] = True  # a strip along the bottom: 22 %, but three edges
+    assert not looks_like_table(box, p) and not looks_like_table(cut, p)
+    assert looks_like_table(table, p) and looks_like_table(small_table, p)
+
+
+def test_learned_segmenter_is_registered() -> None:
+    seg = create_segmenter("box_net")
+    mask = seg.segment(np.full((36, 64, 3), 128, np.uint8))  # an even grey frame: no box
+    assert mask.shape == (36, 64) and mask.dtype == np.uint8 and not mask.any()

@@ -6,6 +6,7 @@ Issue 5's targets: median |pitch error| ≤ 1.5°, 95th percentile ≤ 4°, box-
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 
 import numpy as np
@@ -13,9 +14,17 @@ import pytest
 
 from worker.pipeline.calibration import calibrate_frames
 from worker.pipeline.calibration.boxfit import fit_box
-from worker.pipeline.calibration.masks import ConsensusParams, consensus, create_segmenter, iou
-from worker.pipeline.calibration.scenes import SceneParams, render_scene
+from worker.pipeline.calibration.masks import (
+    BoxSegmenter,
+    ConsensusParams,
+    consensus,
+    create_segmenter,
+    iou,
+)
+from worker.pipeline.calibration.scenes import WIDE, Scene, SceneParams, render_scene
+from worker.pipeline.calibration.wood import WoodColorParams, in_wood_band
 from worker.pipeline.camera import camera_to_world
+from worker.pipeline.errors import CalibrationError
 
 log = logging.getLogger(__name__)
 SEEDS = range(5000, 5050)
@@ -107,3 +116,60 @@ def test_fit_ignores_pixels_of_zero_weight() -> None:
     plain = fit_box(notched).pose.pitch_deg - truth  # about -2.7°
     weighted = fit_box(notched, weight=weight).pose.pitch_deg - truth  # about -0.7°
     assert abs(weighted) < abs(plain) - 1.0
+
+
+# ---- a box on a wooden table -----------------------------------------------------------------
+# scenes.WIDE seeds 6000+: never used for tuning (0..N-1 < 1000), training (boxnet_train: 1000+,
+# under 6000 scenes) or the bench's held-out set (100000+).
+WOODEN_SEEDS = range(6000, 6040)
+
+
+def _wooden_table_scenes(n: int) -> list[Scene]:
+    params, out = dataclasses.replace(WIDE, size=(480, 270)), []
+    for seed in WOODEN_SEEDS:
+        scene = render_scene(seed, params, n_frames=N_FRAMES)
+        if in_wood_band(scene.table_rgb, WoodColorParams()):
+            out.append(scene)
+        if len(out) == n:
+            break
+    return out
+
+
+def _voted_iou(seg: BoxSegmenter, scene: Scene) -> float:
+    try:
+        con = consensus([seg.segment(f) for f in scene.frames], ConsensusParams())
+    except CalibrationError:
+        return 0.0
+    return iou(con.box, scene.mask > 0)
+
+
+def test_box_on_a_wooden_table_is_found_by_the_learned_mask() -> None:
+    """On a wooden table the colour band takes the table with the box; the default segmenter
+    then uses the learned mask, which finds the box itself (synthetic scenes)."""
+    scenes = _wooden_table_scenes(6)
+    colour_only = create_segmenter("wood_color", params=WoodColorParams(learned_fallback=False))
+    default = create_segmenter("wood_color")
+    without = [_voted_iou(colour_only, sc) for sc in scenes]
+    with_net = [_voted_iou(default, sc) for sc in scenes]
+    log.warning("wooden tables: voted mask IoU colour only %s, default %s",
+                np.round(without, 2), np.round(with_net, 2))  # fmt: skip
+    assert len(scenes) == 6
+    assert np.mean(without) < 0.6
+    # The issue's bar for a box mask is IoU >= 0.9; most of these clear it, none did before.
+    assert np.median(with_net) >= 0.9 and sum(i >= 0.85 for i in with_net) >= 5
+
+
+def test_pitch_on_a_wooden_table_is_right_where_trusted() -> None:
+    """Known answers on wooden tables (synthetic): the box is now found there, some of these
+    scenes are trusted, and every trusted pitch is within the issue's 3° (95th percentile)."""
+    scenes = _wooden_table_scenes(6)
+    errors = []
+    for scene in scenes:
+        cal = calibrate_frames(list(enumerate(scene.frames)))
+        if cal.trusted:
+            assert cal.pitch_deg is not None
+            errors.append(abs(cal.pitch_deg - scene.camera.pitch_deg))
+    log.warning("wooden tables: %d of %d trusted, |pitch err| %s", len(errors), len(scenes),
+                np.round(errors, 2))  # fmt: skip
+    assert len(errors) >= 1  # about a third of wooden-table tuning scenes are trusted
+    assert max(errors) <= 3.0

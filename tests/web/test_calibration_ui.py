@@ -26,12 +26,6 @@ from worker import jobs
 from worker.pipeline import analyze_file, artifacts
 from worker.pipeline.camera import Calibration
 
-from . import test_browser
-
-# the browser test's fixtures (headless Chromium on a live server), shared with test_browser
-live_server = test_browser.live_server
-page = test_browser.page
-
 SCENE_SEED = 5
 
 

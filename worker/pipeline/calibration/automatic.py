@@ -34,10 +34,11 @@ if TYPE_CHECKING:
 # runs before both when the recording carries gravity samples (``analyze_file.calibrate``).
 AUTOMATIC_METHODS = ("auto", "marker")
 
-# Chosen on the tuning scenes (seeds 0-79 of ``scenes.WIDE``; held-out seeds 100000+ untouched):
-# 0.3 is the lowest confidence whose trusted results have a 95th-percentile |pitch error| <= 3°
-# there; one step (0.1) of margin for a sample of 16 trusted scenes.
-AUTO_TRUST_CONFIDENCE = 0.4
+# Chosen on the tuning scenes (seeds 0-119 of ``scenes.WIDE``, 4 frames; held-out seeds 100000+
+# untouched), with the learned mask on wooden tables (``wood``): 0.4 is the lowest confidence
+# whose trusted results have a 95th-percentile |pitch error| <= 3° there (2.7°, but a 5.2°
+# worst case); one step (0.1) of margin: p95 2.5°, max 3.8°, 41 of 120 trusted.
+AUTO_TRUST_CONFIDENCE = 0.5
 TOLERANCE_FULL_DEG = 2.0
 TOLERANCE_ZERO_DEG = 6.0
 CUT_FACTOR = 0.75

@@ -36,9 +36,11 @@ class BoxSegmenter(Protocol):
 @functools.cache
 def _load_builtins() -> None:
     from worker.pipeline.calibration.backends.segman import SegmanSegmenter
+    from worker.pipeline.calibration.boxnet import BoxNetSegmenter
     from worker.pipeline.calibration.wood import WoodColorSegmenter
 
     register_segmenter("wood_color", WoodColorSegmenter)
+    register_segmenter("box_net", BoxNetSegmenter)
     register_segmenter("segman", SegmanSegmenter)
 
 

@@ -18,6 +18,7 @@ import numpy as np
 from worker.pipeline.calibration.box import BoxPose, box_faces, ray_hits
 from worker.pipeline.calibration.boxfit import BoxFitParams, Roi, fit_box, fit_confidence
 from worker.pipeline.calibration.masks import FRONT, REST
+from worker.pipeline.calibration.wood import WoodColorParams, looks_like_table, segment_wood
 from worker.pipeline.errors import CalibrationError
 from worker.pipeline.registry import Registry
 
@@ -138,12 +139,17 @@ class BoxGeometryPointMap:
         front = mask == FRONT
         if not front.any():
             front = (model_mask == FRONT) & (mask > 0)
+        # Whether the default segmenter's mask here is the learned one (the colour prior takes
+        # the table for the box on this frame): said in the details, for benches and readers.
+        wood = WoodColorParams()
+        learned = looks_like_table(segment_wood(np.asarray(rgb), wood) > 0, wood)
         return PointMap(
             points=points,
             front=front,
             confidence=fit_confidence(fit.iou),
             details={
                 "fit_iou": round(fit.iou, 4),
+                "colour_prior_took_table": learned,
                 "pitch_tolerance_deg": round(min(fit.pitch_tolerance_deg, 99.0), 3),
                 "focal_px": round(fit.pose.focal_px, 1),
                 "fit_pitch_deg": round(fit.pose.pitch_deg, 3),

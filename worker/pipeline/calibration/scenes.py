@@ -134,6 +134,8 @@ class Scene:
         box_center: (3,) world position of the box's bottom centre.
         corners_px: (4, 2) top-rim corners in the image: front-left, front-right, back-right,
             back-left (left/right in the box's own frame).
+        table_rgb: the table's base colour (benches split results by it: a wooden table is
+            the colour segmenter's classic confusion).
     """
 
     frames: list[np.ndarray]
@@ -142,6 +144,7 @@ class Scene:
     yaw_deg: float
     box_center: tuple[float, float, float]
     corners_px: np.ndarray
+    table_rgb: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 def _rays(camera: Camera) -> np.ndarray:
@@ -190,11 +193,12 @@ def render_background(
     center: np.ndarray,
     rng: np.random.Generator,
     extras: np.random.Generator | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[float, float, float]]:
     """Ray-cast table, wall, torso and box.
 
     Returns:
-        (rgb (H, W, 3) float 0..255, mask (H, W) uint8 3-class, floor_hit (H, W) bool).
+        (rgb (H, W, 3) float 0..255, mask (H, W) uint8 3-class, floor_hit (H, W) bool,
+        the table's base colour RGB).
     """
     w, h = camera.size
     d = _rays(camera)
@@ -256,7 +260,7 @@ def render_background(
         label = np.where(outer_front, 1, 2).astype(np.uint8)
         mask = np.where(closer, label, mask)
         floor_hit = np.where(closer, name == "floor", floor_hit)
-    return rgb, mask, floor_hit
+    return rgb, mask, floor_hit, (float(table[0]), float(table[1]), float(table[2]))
 
 
 def _paint_cubes(
@@ -316,7 +320,7 @@ def render_scene(
     rng = np.random.default_rng(seed)
     extras = np.random.default_rng([seed, 7919]) if params.wide else None
     camera, yaw, center = sample_camera(rng, params)
-    base, mask, floor_hit = render_background(camera, yaw, center, rng, extras)
+    base, mask, floor_hit, table_rgb = render_background(camera, yaw, center, rng, extras)
     if extras is not None:
         paint_clutter(base, camera, mask, params.clutter, extras)
         if params.shadow:
@@ -350,4 +354,4 @@ def render_scene(
         frames = [distort(f, k1) for f in frames]
         mask = distort(mask, k1, cv2.INTER_NEAREST)
         corners_px = distort_points(corners_px, k1, (w, h))
-    return Scene(frames, mask, camera, yaw, (0.0, 0.0, 0.0), corners_px)
+    return Scene(frames, mask, camera, yaw, (0.0, 0.0, 0.0), corners_px, table_rgb)

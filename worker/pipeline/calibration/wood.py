@@ -1,8 +1,10 @@
-"""The default box segmenter: a wood-colour prior, on the CPU and with no model weights.
+"""The default box segmenter: a wood-colour prior, and a small learned mask where it fails.
 
 What a clinic's plain wooden BBT box looks like: a hue/saturation band that adapts to the
 camera's colour cast, the most saturated component in it, holes filled. It labels box pixels
-REST (2); the front face (1) comes from the fitted box model (``pointmap``). Registered as the
+REST (2); the front face (1) comes from the fitted box model (``pointmap``). On a wooden table
+the band takes the table with the box (a component that covers much of the frame or runs
+along its edges): there the learned mask (``boxnet``) is used instead. Registered as the
 ``wood_color`` segmenter (``masks.create_segmenter``).
 """
 
@@ -28,6 +30,9 @@ class WoodColorParams:
         sat: saturation range; min_value: darkest accepted pixel.
         work_px: frames are segmented at this long side, then scaled back.
         open_px, close_px: morphological opening / closing kernel at work size.
+        table_area_frac, table_edges: a colour mask covering more than this fraction of the
+            frame, or touching at least this many of its four edges, is taken for a table.
+        learned_fallback: use ``boxnet``'s mask where the colour mask looks like a table.
     """
 
     hue: tuple[int, int] = (6, 30)
@@ -37,6 +42,9 @@ class WoodColorParams:
     work_px: int = 320
     open_px: int = 3
     close_px: int = 5
+    table_area_frac: float = 0.5
+    table_edges: int = 3
+    learned_fallback: bool = True
 
 
 class WoodColorSegmenter:
@@ -52,7 +60,29 @@ class WoodColorSegmenter:
 
     def segment(self, rgb: np.ndarray) -> np.ndarray:
         """(H, W, 3) uint8 RGB -> (H, W) uint8 in {0, 2}."""
-        return segment_wood(rgb, self.params)
+        mask = segment_wood(rgb, self.params)
+        if self.params.learned_fallback and looks_like_table(mask > 0, self.params):
+            from worker.pipeline.calibration.boxnet import segment_box_net
+
+            return segment_box_net(rgb)
+        return mask
+
+
+def in_wood_band(rgb: tuple[float, float, float], params: WoodColorParams) -> bool:
+    """Whether one RGB colour (0-255) lies in the wood hue/saturation band (e.g. a table's:
+    a wooden table is the colour prior's classic confusion)."""
+    pixel = np.clip(np.array([[rgb]]), 0, 255).astype(np.uint8)
+    hue, sat, _ = cv2.cvtColor(pixel, cv2.COLOR_RGB2HSV)[0, 0]
+    return bool(params.hue[0] <= hue <= params.hue[1] and sat >= params.sat[0])
+
+
+def looks_like_table(box: np.ndarray, params: WoodColorParams) -> bool:
+    """Whether a (H, W) bool colour mask is more table than box: it covers much of the frame,
+    or runs along most of its edges (a box, even a cut-off one, touches one or two)."""
+    if box.mean() > params.table_area_frac:
+        return True
+    edges = (box[0], box[-1], box[:, 0], box[:, -1])
+    return sum(bool(e.mean() > 0.05) for e in edges) >= params.table_edges
 
 
 def segment_wood(rgb: np.ndarray, params: WoodColorParams) -> np.ndarray:
