@@ -1,10 +1,11 @@
 """The healthy reference's angle distributions for the report's grey boxes.
 
-A reference built here has its healthy-angle sample beside the file (``HEALTHY_ANGLES``). An
-imported ``.bbtref`` (or an older build) has none: the file format keeps only the frame
-features, so the boxes then come from them: the four arm and trunk angles are stored
-unchanged in the features (exact), the 14 finger angles only as principal components, so they
-are reconstructed from the components the reference keeps (approximate; the page says so).
+A reference built here has its healthy-angle sample beside the file (``HEALTHY_ANGLES``), and
+since issue 12 also inside it (``Reference.healthy_angle_sample``; ``reference_files.import_file``
+writes it beside an imported file). A file written before that has none: the boxes then come
+from its frame features: the four arm and trunk angles are stored unchanged in the features
+(exact), the 14 finger angles only as principal components, so they are reconstructed from the
+components the reference keeps (approximate; the page says so).
 """
 
 from __future__ import annotations
@@ -30,8 +31,9 @@ class HealthyBoxes:
 
     Attributes:
         quantiles: (5, 18) percentiles (``report_figures.percentiles``), degrees.
-        source: "sample" (the build's own angle sample) or "features" (from the reference
-            file's frame features: arm exact, fingers reconstructed).
+        source: "sample" (the angle sample beside the file), "file" (the sample inside the
+            reference file, when none is beside it; exact too) or "features" (a file without
+            a sample: from its frame features, arm exact, fingers reconstructed).
         components: finger principal components the reference keeps (``features`` only).
         finger_variance: fraction of the finger angles' variance those components hold
             (``features`` only), e.g. 0.97.
@@ -63,6 +65,9 @@ def angles_from_features(model: Reference) -> np.ndarray:
 def _from_file(path: str, _mtime: float) -> HealthyBoxes | None:
     try:
         model = load_reference(path)
+        sample = model.healthy_angle_sample
+        if sample is not None and len(sample):
+            return HealthyBoxes(report_figures.percentiles(np.asarray(sample)), "file")
         angles = angles_from_features(model)
     except (OSError, ValueError, InvalidReferenceError):
         return None
@@ -93,8 +98,8 @@ def _mtime(path: Path) -> float:
 
 
 def healthy_boxes(ref: ReferenceSet | None) -> HealthyBoxes | None:
-    """The reference's healthy angle percentiles: from its sample when it has one, else from
-    its file's features; None without a readable reference (computed once per file)."""
+    """The reference's healthy angle percentiles: from the sample beside its file, else the one
+    inside it, else its file's features; None without a readable reference (once per file)."""
     p = cache.stored(ref.artifact_path) if ref is not None else None
     if p is None:
         return None

@@ -5,7 +5,8 @@ An imported file is validated by the reader (format tag, arrays without pickles,
 before anything is stored, becomes a ``ready`` version under its own version name (scores name
 it), and is refused when it is synthetic and the admin did not say so: a synthetic reference is
 stored labelled SYNTHETIC and, like every synthetic reference, can never become the active
-one while the clinic has real patients.
+one while the clinic has real patients. A file that carries its healthy-angle sample gets it
+written beside it (as a build does), so reports against it draw exact healthy boxes.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ from sqlalchemy.orm import Session
 from app import storage
 from app.models import ReferenceSet, RefStatus, User
 from worker.pipeline.errors import InvalidReferenceError
-from worker.pipeline.reference import Reference, load_reference
+from worker.pipeline.reference import HEALTHY_ANGLES, Reference, load_reference
+from worker.pipeline.reference.fileformat import write_healthy_angles
 
 SUFFIX = ".bbtref"
 MAX_BYTES = 512 * 1024 * 1024  # a 48-subject reference is tens of MB
@@ -99,6 +101,9 @@ def import_file(
     tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
     shutil.copyfile(path, tmp)
     os.replace(tmp, target)
+    if model.healthy_angle_sample is not None:
+        # Beside the file, as a build writes it: the report's healthy boxes are then exact.
+        write_healthy_angles(out_dir / HEALTHY_ANGLES, model.healthy_angle_sample)
     ratio = np.asarray(model.explained_variance_ratio, dtype=float).ravel().tolist()
     row = ReferenceSet(
         version=model.version,

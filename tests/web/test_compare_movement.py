@@ -7,7 +7,6 @@ from __future__ import annotations
 import csv
 import io
 import re
-import shutil
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +19,7 @@ from app.exports import REPORT_COLUMNS
 from app.models import ReferenceSet, Score
 from app.services import healthy_sample
 from app.services.report_movement import MEASURES, compare_rows, phase_durations
+from tests.reference.old_files import without_angle_sample
 from tests.web.report_seed import seed_patient
 from worker.pipeline import reference
 from worker.pipeline.movement import PHASES, read_movement
@@ -139,7 +139,9 @@ def test_a_reference_without_its_angle_sample_still_draws_healthy_boxes(
 ) -> None:
     folder = tmp_path / "imported"
     folder.mkdir()
-    shutil.copyfile(synthetic_reference, folder / "reference")  # the .bbtref alone
+    # the .bbtref alone, as written before files carried their healthy-angle sample
+    old = reference.load_reference(synthetic_reference)
+    reference.save_reference(without_angle_sample(old), folder / "reference")
     ref = ReferenceSet(version="R-IMPORTED", status="active", synthetic=True,
                        artifact_path=str(folder / "reference"), baseline_b=16.0)  # fmt: skip
     db.add(ref)

@@ -12,6 +12,7 @@ from typing import Any
 
 import pytest
 from sqlalchemy import func, select
+from sqlalchemy.orm import Session
 
 from app.models import HealthySubject, Patient, Recording, ReferenceSet
 from app.services.demo import DEMO_ENV
@@ -19,10 +20,19 @@ from tests.conftest import reset_settings
 
 
 @contextmanager
-def demo_switch() -> Iterator[None]:
+def demo_switch(session: Session | None = None) -> Iterator[None]:
     """Let a command switch this process to the demo's var dir; switch back after (also the
-    variables that were not set: a MonkeyPatch would leave those behind)."""
+    variables that were not set: a MonkeyPatch would leave those behind).
+
+    ``session`` (the test's ``db``) is moved to the engine switched back to, and its old engine
+    disposed: the switch only forgets that engine, and a connection the session opened on it
+    afterwards would otherwise stay open until garbage collection (a ResourceWarning, or a
+    lock held into a later test).
+    """
+    from app.db import get_engine
+
     saved = {key: os.environ.get(key) for key in DEMO_ENV}
+    old = session.get_bind() if session is not None else None
     try:
         yield
     finally:
@@ -32,6 +42,10 @@ def demo_switch() -> Iterator[None]:
             else:
                 os.environ[key] = value
         reset_settings()
+        if session is not None and old is not None:
+            session.rollback()  # any connection back into the old pool, which dispose() closes
+            session.bind = get_engine()
+            old.dispose()
         from worker.celery_app import celery_app, configure
 
         configure(celery_app)  # back on this session's Redis queues
@@ -59,7 +73,7 @@ def test_bbt_demo_leaves_a_real_clinic_untouched(
         load_demo(db, healthy_subjects=3, duration_s=8.0)
     db.rollback()
 
-    with demo_switch():
+    with demo_switch(db):
         assert main(["demo", "--healthy", "3", "--seconds", "8"]) == 0
     out = capsys.readouterr().out
     demo_dir = Path(web_env["BBT_VAR_DIR"]).resolve() / "demo"

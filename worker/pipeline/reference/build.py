@@ -23,7 +23,7 @@ from worker.pipeline.errors import ReferenceBuildError
 from worker.pipeline.filtering import FilterParams, settings_of
 from worker.pipeline.kinematics import N_ANGLES, N_FINGER
 from worker.pipeline.reference.baseline import healthy_baseline, leave_subject_out_distances
-from worker.pipeline.reference.fileformat import assemble, content_hash, metadata
+from worker.pipeline.reference.fileformat import angle_sample, assemble, content_hash, metadata
 from worker.pipeline.reference.knn import nn_index
 from worker.pipeline.reference.model import MemberRecording, Progress, Reference, ReferenceParams
 from worker.pipeline.reference.pca import fit_pca, project
@@ -241,6 +241,8 @@ def build_reference(
         "umap_fit_rows": fit_rows.astype(np.int64),
         "healthy_umap": coords,
         "umap_ab": ab,
+        # raw angles for the report's healthy boxes (fingers are exact only here)
+        "healthy_angle_sample": angle_sample(h.values),
     }
     if h.phase is not None and phase_dist is not None:
         arrays.update(healthy_phase=h.phase, healthy_phase_distance=phase_dist)

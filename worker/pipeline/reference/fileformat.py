@@ -6,8 +6,10 @@ members, B, hashes, provenance) and one ``.npy`` per array of ``ARRAYS`` (read w
 SHA-256 of the canonical metadata and every array; ``load_reference`` recomputes it and refuses
 a file that does not match.
 
-``HEALTHY_ANGLES`` (``save_healthy_angles``), in the same folder, is a subsample of the healthy
-frames' raw angles for the report's angle distributions; it is not part of the hash.
+``healthy_angle_sample`` (optional, ``angle_sample``) is an evenly strided subsample of the
+healthy frames' raw angles, for the report's healthy boxes; a file written before it existed
+lacks it and keeps its hash. ``HEALTHY_ANGLES`` (``save_healthy_angles``), beside the file, holds
+the same sample for quick reading; it is not part of the hash.
 """
 
 from __future__ import annotations
@@ -52,7 +54,25 @@ ARRAYS = (
 )
 # Stored only when present (a reference built before phases existed lacks them; its content
 # hash, over the arrays it has, is unchanged).
-OPTIONAL_ARRAYS = ("healthy_phase", "healthy_phase_distance")
+OPTIONAL_ARRAYS = ("healthy_phase", "healthy_phase_distance", "healthy_angle_sample")
+# The healthy-angle sample's size: 20,000 frames x 18 float32 = 1.4 MB (a 48-subject reference's
+# features are ~6 MB). On a synthetic 48 subjects x 60 s set (62,174 frames) its percentiles are
+# within 0.22 deg (1.5 % of an angle's SD) of all frames'; 5,000 frames would be 0.77 deg.
+SAMPLE_MAX_FRAMES = 20_000
+
+
+def angle_sample(values: np.ndarray, max_frames: int = SAMPLE_MAX_FRAMES) -> np.ndarray:
+    """The healthy-angle sample of (N, 18) degrees: all rows, or ``max_frames`` evenly strided.
+
+    Strided (not random) so it is reproducible and every recording and phase is present.
+
+    Returns:
+        (n <= max_frames, 18) float32 degrees, in the order of ``values``.
+    """
+    values = np.asarray(values)
+    if max_frames > 0 and len(values) > max_frames:
+        values = values[np.unique(np.linspace(0, len(values) - 1, max_frames).round().astype(int))]
+    return np.ascontiguousarray(values, dtype=np.float32)
 
 
 def metadata(
@@ -107,6 +127,9 @@ def _ref_metadata(ref: Reference) -> dict[str, Any]:
 def assemble(meta: dict[str, Any], arrays: dict[str, np.ndarray], digest: str) -> Reference:
     """The Reference of ``metadata`` + ``ARRAYS`` (+ any ``OPTIONAL_ARRAYS``; copied, made
     read-only) + its hash."""
+    sample = arrays.get("healthy_angle_sample")
+    if sample is not None and (np.ndim(sample) != 2 or np.shape(sample)[1] != N_ANGLES):
+        raise ValueError(f"healthy_angle_sample must be (n, {N_ANGLES}), got {np.shape(sample)}")
     frozen: dict[str, Any] = {}
     for name in ARRAYS + tuple(n for n in OPTIONAL_ARRAYS if arrays.get(n) is not None):
         a = np.array(arrays[name], copy=True)
@@ -233,24 +256,30 @@ def load_reference(path: str | Path) -> Reference:
 
 
 def save_healthy_angles(
-    path: str | Path, tables: Sequence[AngleTable], max_frames: int = 20000
+    path: str | Path, tables: Sequence[AngleTable], max_frames: int = SAMPLE_MAX_FRAMES
 ) -> None:
     """Write a subsample of the healthy set's raw angles, for the report's distributions.
 
     Args:
         path: the .npz to write (``HEALTHY_ANGLES`` beside the reference file).
         tables: the members' angle tables; values (T, 18) degrees, valid (T,) bool.
-        max_frames: at most this many valid frames, drawn without replacement (seed 0) and
-            kept in their original order.
+        max_frames: at most this many valid, finite frames, evenly strided (``angle_sample``;
+            the build's ``healthy_angle_sample`` when no member was left out).
 
     The file holds one array ``values``: (n ≤ max_frames, 18) float32 degrees.
     """
-    vals = [t.values[t.valid] for t in tables if len(t.values)]
-    allv = np.concatenate(vals) if vals else np.zeros((0, 18))
-    if len(allv) > max_frames:
-        idx = np.random.default_rng(0).choice(len(allv), max_frames, replace=False)
-        allv = allv[np.sort(idx)]
-    np.savez_compressed(path, values=allv.astype(np.float32))
+    vals = [
+        np.asarray(t.values, dtype=float)[np.asarray(t.valid, dtype=bool)] for t in tables
+        if len(t.values)
+    ]  # fmt: skip
+    allv = np.concatenate(vals) if vals else np.zeros((0, N_ANGLES))
+    write_healthy_angles(path, angle_sample(allv[np.isfinite(allv).all(axis=1)], max_frames))
+
+
+def write_healthy_angles(path: str | Path, values: np.ndarray) -> None:
+    """Write a healthy-angle sample ((n, 18) degrees, e.g. ``Reference.healthy_angle_sample``)
+    as ``HEALTHY_ANGLES``' one array ``values``, float32."""
+    np.savez_compressed(path, values=np.asarray(values, dtype=np.float32))
 
 
 def load_healthy_angles(path: str | Path) -> np.ndarray:

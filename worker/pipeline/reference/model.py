@@ -109,6 +109,9 @@ class Reference:
         healthy_phase_distance: (N,) each healthy frame's leave-subject-out mean k-NN distance
             to healthy frames of its own phase, degrees (NaN where not computable); None with
             ``healthy_phase``.
+        healthy_angle_sample: (n <= 20,000, 18) float32 raw angles, degrees, of evenly strided
+            healthy frames (``fileformat.angle_sample``), for the report's healthy boxes; None =
+            a file written before it was stored (boxes are then rebuilt from the features).
     """
 
     version: str
@@ -137,6 +140,7 @@ class Reference:
     filtering: dict[str, Any] | None = None
     healthy_phase: np.ndarray | None = None
     healthy_phase_distance: np.ndarray | None = None
+    healthy_angle_sample: np.ndarray | None = None
     _cache: dict[str, NeighbourIndex] = field(default_factory=dict, repr=False, compare=False)
 
     @property
