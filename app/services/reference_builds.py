@@ -97,7 +97,15 @@ def store(
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / storage.REFERENCE_FILE
     reference.save_reference(model, path)
-    reference.save_healthy_angles(out_dir / reference.HEALTHY_ANGLES, [t for _, t in build.pairs])
+    # the sample the file carries (the frames the build kept), so both give the same boxes
+    if model.healthy_angle_sample is not None:
+        reference.write_healthy_angles(
+            out_dir / reference.HEALTHY_ANGLES, model.healthy_angle_sample
+        )
+    else:
+        reference.save_healthy_angles(
+            out_dir / reference.HEALTHY_ANGLES, [t for _, t in build.pairs]
+        )
     row.artifact_path = storage.stored_path(path)
     row.status, row.progress = RefStatus.ready.value, 1.0
     row.baseline_b = float(model.B) if np.isfinite(model.B) else None

@@ -29,6 +29,7 @@ from worker.pipeline.reference.fileformat import (
     load_reference,
     save_healthy_angles,
     save_reference,
+    write_healthy_angles,
 )
 from worker.pipeline.reference.knn import NeighbourIndex, nn_index
 from worker.pipeline.reference.model import (
@@ -71,4 +72,5 @@ __all__ = [
     "read_phase_labels",
     "save_healthy_angles",
     "save_reference",
+    "write_healthy_angles",
 ]
