@@ -5,14 +5,14 @@
 Prints tables, raw (``filtering.UNFILTERED``) vs filtered (``FilterParams()`` defaults):
 
 1. resting real hands (../shared/media; still stretches: ``still_stretches``, or a shaken still
-   image) -> median frame-to-frame change and per-angle SD pooled over stretches, raw, filtered
-   as in revision 4 (no 2D test in depth_doubts) and filtered, on the TUNED clips (chosen on
-   these: the cube clip and shaken frames of it) and on HELD-OUT ones, separately;
-2. real clips' valid frames (finger angles all finite; the pipeline's valid) revision 4 vs now;
+   image) -> median frame-to-frame change and per-angle SD pooled over stretches, on the TUNED
+   clips (chosen on these: the cube clip and shaken frames of it) and HELD-OUT ones, apart;
+2. real clips' valid frames (finger angles all finite; the pipeline's valid) raw vs filtered;
    real arm ranges: elbow and shoulder p5–p95 spreads before/after (not flattened), and the
    wrist's median frame-to-frame change (a hand fit alternating frame by frame shows there);
-3. synthetic finger closures (0.2 s) and arm cycles (1–2 s) with depth noise matched to the
-   real resting noise -> range and peak angular velocity vs the known values (SYNTHETIC);
+3. synthetic finger closures (0.2 s), arm cycles (1–2 s) and slow finger ramps with depth noise
+   matched to the real resting noise -> range and peak angular velocity vs the known values,
+   also as measures noise cannot inflate, and the filter alone without noise (SYNTHETIC);
 4. the score: held-out synthetic healthy subjects and impaired variants against references
    built raw and filtered (SYNTHETIC; ``--no-score`` skips this ~3 min part);
 5. time: filtering's share of the analysis time.
@@ -49,7 +49,7 @@ from worker.pipeline.kinematics import (  # noqa: E402
 
 FS = 22.0
 INDEX_PIP = ANGLE_NAMES.index("index_pip")
-PREV = FilterParams(revision=4, depth_2d=False)  # before the depth check's 2D test (round 4)
+BOTH = (UNFILTERED, FilterParams())  # raw, filtered (the defaults)
 # (clip, how): "pipeline" = worker.pipeline.analysis (Pose + Hands, the tested hand), "hands" =
 # MediaPipe Hands alone (the body is out of view in these clips; finger angles need no body),
 # "photo" = a real photo of resting hands, or one frame of a clip ("clip.mp4@seconds"), filmed
@@ -192,7 +192,7 @@ def finger_series(data: dict[str, np.ndarray], fp: FilterParams) -> np.ndarray:
 
 def resting(clips: list[tuple[str, str, str]], cache: Path | None, title: str) -> None:
     print(f"\n## Resting real hands, {title}")
-    variants = {"raw": UNFILTERED, "rev4": PREV, "filtered": FilterParams()}
+    variants = {"raw": UNFILTERED, "filtered": FilterParams()}
     rows: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {k: ([], []) for k in variants}
     n_frames = 0
     for clip, how, hand in clips:
@@ -210,18 +210,16 @@ def resting(clips: list[tuple[str, str, str]], cache: Path | None, title: str) -
                 rows[name][0].append(np.abs(np.diff(ang[a:b], axis=0)).ravel())
                 rows[name][1].append(np.nanvar(ang[a:b], axis=0))
             worst.append(max((np.nanstd(ang[a:b], axis=0).max() for a, b in runs), default=np.nan))
-        print(
-            f"  {clip} ({how}, {hand}): still stretches {runs}; largest angle SD "
-            f"{worst[0]:.1f} -> {worst[2]:.1f} (revision 4 {worst[1]:.1f})"
-        )
+        print(f"  {clip} ({how}, {hand}): still stretches {runs}; largest angle SD "
+              f"{worst[0]:.1f} -> {worst[1]:.1f}")  # fmt: skip
     if not rows["raw"][1]:
         print("  no still stretch found")
         return
     print(f"  {len(rows['raw'][1])} stretches, {n_frames} frames")
-    print(f"  {'angle':12s} {'SD raw':>7s} {'rev4':>7s} {'SD filt':>7s}   (pooled, degrees)")
+    print(f"  {'angle':12s} {'SD raw':>7s} {'SD filt':>7s}   (pooled, degrees)")
     sd = {k: np.sqrt(np.nanmean(np.array(v[1]), axis=0)) for k, v in rows.items()}
     for i, n in enumerate(FINGER_ANGLES):
-        print(f"  {n:12s} {sd['raw'][i]:7.2f} {sd['rev4'][i]:7.2f} {sd['filtered'][i]:7.2f}")
+        print(f"  {n:12s} {sd['raw'][i]:7.2f} {sd['filtered'][i]:7.2f}")
     for k, v in rows.items():
         print(f"  {k:9s} median frame-to-frame change {np.nanmedian(np.concatenate(v[0])):.2f}°, "
               f"largest angle SD {sd[k].max():.2f}°")  # fmt: skip
@@ -230,10 +228,10 @@ def resting(clips: list[tuple[str, str, str]], cache: Path | None, title: str) -
 def arm_spreads(cache: Path | None) -> None:
     from worker.pipeline.pose.base import PoseSequence
 
-    print("\n## Real clips' frames with every finger angle finite, revision 4 -> now")
+    print("\n## Real clips' frames with every finger angle finite, raw -> filtered")
     for clip, how, hand in [c for c in TUNED + HELD_OUT if c[1] != "photo"]:
         d = load(clip, how, hand, cache)
-        n = [np.isfinite(finger_series(d, fp)).all(axis=1).sum() for fp in (PREV, FilterParams())]
+        n = [np.isfinite(finger_series(d, fp)).all(axis=1).sum() for fp in BOTH]
         print(f"  {clip} {how} {hand}: {n[0]} -> {n[1]} of {len(d['hand_image'])}")
     print("\n## Real arm ranges: p5–p95 spread, degrees (valid frames)")
     for clip, how, hand in [c for c in TUNED + HELD_OUT if c[1] == "pipeline"]:
@@ -241,33 +239,30 @@ def arm_spreads(cache: Path | None) -> None:
         seq = PoseSequence(d["times_s"], d["body_world"], d["body_image"], d["body_visibility"],
                            d["hand_world"], d["hand_image"], d["hand_score"],
                            tuple(str(x) for x in d["notes"]), hand, "mediapipe", (0, 0))  # type: ignore[arg-type]  # fmt: skip
-        got = [compute_angles(seq, None, params=KinematicsParams(filtering=fp))
-               for fp in (UNFILTERED, FilterParams(), PREV)]  # fmt: skip
+        got = [compute_angles(seq, None, params=KinematicsParams(filtering=fp)) for fp in BOTH]
         both = got[0].valid & got[1].valid  # the same frames before and after
         out = [{n: np.ptp(np.percentile(a.values[both, ANGLE_NAMES.index(n)], [5, 95]))
                 for n in ("shoulder", "elbow", "wrist")} for a in got]  # fmt: skip
         step = [np.nanmedian(np.abs(np.diff(a.values[both, ANGLE_NAMES.index("wrist")])))
                 for a in got]  # fmt: skip
         print(f"  {clip} {hand} ({both.sum()} frames valid in both; filtered valid "
-              f"{got[1].valid.sum()}, revision 4 {got[2].valid.sum()}, raw "
-              f"{got[0].valid.sum()}): " + ", ".join(
+              f"{got[1].valid.sum()}, raw {got[0].valid.sum()}): " + ", ".join(
               f"{n} {out[0][n]:.1f} -> {out[1][n]:.1f}" for n in out[0])
               + f"; wrist step {step[0]:.1f} -> {step[1]:.1f}")  # fmt: skip
 
 
-def _row(label: str, rng: list[float], peak: list[float], err: list[float]) -> None:
-    print(f"  {label:34s} {rng[0]:9.0%} {rng[1]:6.0%} {peak[0]:11.0%} {peak[1]:6.0%} "
-          f"{err[0]:11.2f} {err[1]:6.2f}")  # fmt: skip
-
-
-def _kept(got: list[np.ndarray], j: int, truth: np.ndarray) -> tuple[list[float], ...]:
-    """Range (p0.5–p99.5) and peak speed (over 5 frames) of angle ``j`` in each of ``got`` as
-    fractions of the known ``truth`` (T,) degrees', and its RMS error, degrees."""
-    r = [np.nanpercentile(g[:, j], 99.5) - np.nanpercentile(g[:, j], 0.5) for g in got]
-    pk = [np.nanmax(np.abs(g[5:, j] - g[:-5, j])) for g in got]
-    err = [float(np.sqrt(np.nanmean((g[:, j] - truth) ** 2))) for g in got]
-    peak = np.abs(truth[5:] - truth[:-5]).max()
-    return [x / np.ptp(truth) for x in r], [x / peak for x in pk], err
+def _kept(got: list[np.ndarray], j: int, truth: np.ndarray, w: int) -> list[list[float]]:
+    """Angle ``j`` of each of ``got`` vs the known ``truth`` (T,) degrees: range, peak (5 frames),
+    RMS error (degrees), plateau range and peak over ``w`` frames (``synthetic_motion``)."""
+    span = np.ptp(truth)
+    hi, lo = truth >= truth.max() - 0.02 * span, truth <= truth.min() + 0.02 * span
+    g = [a[:, j] for a in got] + [truth]  # the known one last: each measure over its own
+    plat = [np.nanmedian(x[hi]) - np.nanmedian(x[lo]) for x in g]
+    pk = [[np.nanmax(np.abs(x[n:] - x[:-n])) for x in g] for n in (5, w)]
+    return [[(np.nanpercentile(x, 99.5) - np.nanpercentile(x, 0.5)) / span for x in g[:-1]],
+            [x / pk[0][-1] for x in pk[0][:-1]],
+            [float(np.sqrt(np.nanmean((x - truth) ** 2))) for x in g[:-1]],
+            [x / plat[-1] for x in plat[:-1]], [x / pk[1][-1] for x in pk[1][:-1]]]  # fmt: skip
 
 
 def synthetic_motion(depth_noise_m: float) -> None:
@@ -276,41 +271,46 @@ def synthetic_motion(depth_noise_m: float) -> None:
     from tests.skeletons import random_angles
 
     print(f"\n## SYNTHETIC motion, hand depth noise {depth_noise_m * 1000:.1f} mm, body 2 mm "
-          "(range and peak speed vs the known trajectory)")  # fmt: skip
-    rng = np.random.default_rng(11)
-    T = int(8 * FS)
+          "(vs the known trajectory; clean = filtered, on the same skeleton without noise)\n"
+          f"  {'trajectory':26s} {'range raw':>9s} {'filt':>5s} {'clean':>5s} {'peak raw':>8s} "
+          f"{'filt':>5s} {'clean':>5s} {'RMS raw':>7s} {'filt':>5s} | {'plat. raw':>9s} "
+          f"{'filt':>5s} {'peak/w raw':>10s} {'filt':>5s}  w")  # fmt: skip
+    rng, T = np.random.default_rng(11), int(8 * FS)
     t = np.arange(T) / FS
-    print(f"  {'trajectory':34s} {'range raw':>9s} {'filt':>6s} {'peak°/s raw':>11s} {'filt':>6s} "
-          f"{'RMS err raw':>11s} {'filt':>6s}")  # fmt: skip
+
+    def run(label: str, frames: list[dict[str, float]], seed: int, named: dict[str, Any]):
+        noisy = hand_sequence(frames, depth_noise_m, seed=seed, body_noise_m=0.002)
+        clean = hand_sequence(frames, 0.0, seed=seed)
+        got = [compute_angles(s, 0.0, params=KinematicsParams(filtering=fp)).values
+               for s, fp in ((noisy, BOTH[0]), (noisy, BOTH[1]), (clean, BOTH[1]))]  # fmt: skip
+        for name, (truth, dur) in named.items():
+            w = max(5, round(FS * dur / 4))  # a quarter of the movement: its fastest part
+            r, p, e, pl, pw = _kept(got, ANGLE_NAMES.index(name), truth, w)
+            print(f"  {name + ' ' + label:26s} {r[0]:9.0%} {r[1]:5.0%} {r[2]:5.0%} {p[0]:8.0%} "
+                  f"{p[1]:5.0%} {p[2]:5.0%} {e[0]:7.2f} {e[1]:5.2f} | {pl[0]:9.0%} {pl[1]:5.0%} "
+                  f"{pw[0]:10.0%} {pw[1]:5.0%} {w:2d}")  # fmt: skip
+
     for period in (1.0, 2.0):
-        base = random_angles(rng)
-        pip = np.zeros(T)
+        base, pip = random_angles(rng), np.full(T, 10.0)
         for start in np.arange(0.3, 8 - period, period):  # close in 0.2 s, open 0.3 s later
             i = int(start * FS)
             pip += _closing(T, i, 0.2, 0.0, 50.0) - _closing(T, i + int(0.5 * FS), 0.2, 0.0, 50.0)
-        pip += 10.0
         elbow = 70 + 30 * np.sin(2 * np.pi * t / period)
         shoulder = 35 + 12 * np.sin(2 * np.pi * t / period + 1.0)
         frames = [dict(base, index_pip=float(p), elbow=float(e), shoulder=float(s))
                   for p, e, s in zip(pip, elbow, shoulder, strict=True)]  # fmt: skip
-        seq = hand_sequence(frames, depth_noise_m, seed=int(period * 10), body_noise_m=0.002)
-        got = [compute_angles(seq, 0.0, params=KinematicsParams(filtering=fp)).values
-               for fp in (UNFILTERED, FilterParams())]  # fmt: skip
-        for name, truth in (("index_pip", pip), ("elbow", elbow), ("shoulder", shoulder)):
-            _row(f"{name} cycle {period:.0f} s", *_kept(got, ANGLE_NAMES.index(name), truth))
-    # A slow, steady flexion: small 2D steps, the case the 2D stillness gate could mistake.
-    for secs in (1.0, 2.0, 4.0):
-        base = random_angles(rng)
-        pip = 10.0 + _closing(T, int(2 * FS), secs, 0.0, 30.0)
+        run(f"cycle {period:.0f} s", frames, int(period * 10), {"index_pip": (pip, 0.2),
+            "elbow": (elbow, period / 2), "shoulder": (shoulder, period / 2)})  # fmt: skip
+    for secs in (1.0, 2.0, 4.0):  # slow, steady flexions: small 2D steps the 2D gate could mistake
+        base, pip = random_angles(rng), 10.0 + _closing(T, int(2 * FS), secs, 0.0, 30.0)
         frames = [dict(base, index_pip=float(p)) for p in pip]
-        seq = hand_sequence(frames, depth_noise_m, seed=int(secs * 7), body_noise_m=0.002)
-        got = [compute_angles(seq, 0.0, params=KinematicsParams(filtering=fp)).values
-               for fp in (UNFILTERED, FilterParams())]  # fmt: skip
-        _row(f"index_pip slow 30° in {secs:.0f} s", *_kept(got, INDEX_PIP, pip))
-    print(
-        "  (range = p0.5–p99.5 over the known range; peak = the fastest change over 5 frames"
-        " (0.23 s) over the known one; 100 % = kept)"
-    )
+        run(f"slow 30° in {secs:.0f} s", frames, int(secs * 7), {"index_pip": (pip, secs)})
+    print("  (range = p0.5–p99.5 / known range; peak = fastest change over 5 frames (0.23 s) /"
+          " known; 100 % = kept. Both count residual noise's extremes as motion (a 30° ramp in 4 s"
+          " changes 2.7° in 5 frames). Right of |, each over the same measure of the known"
+          " trajectory: plat. = medians at the known extremes (within 2 %), max minus min (noise"
+          " averages out: flattening alone); peak/w = fastest change over w frames, a quarter"
+          " of the movement: closure, half cycle, ramp (less noisy). clean: no noise)")  # fmt: skip
 
 
 def matched_noise() -> float:

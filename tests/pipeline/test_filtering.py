@@ -156,7 +156,7 @@ def test_settings_round_trip_and_old_summaries_read_as_unfiltered() -> None:
     assert filtering.settings_of({"filtering": p.as_dict()}) == p
     for bad in ({"method": "kalman"}, {"still_cutoff_hz": 8.0}):
         with pytest.raises(ValueError):
-            FilterParams(**bad)  # type: ignore[arg-type]
+            FilterParams(**bad)
 
 
 def _flipped(seq: PoseSequence, frames: slice, angles: dict[str, float]) -> PoseSequence:
