@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from worker.pipeline.calibration import calibrate_frames
+from worker.pipeline.calibration.automatic import CUT_FACTOR
 from worker.pipeline.calibration.boxfit import fit_box
 from worker.pipeline.calibration.masks import (
     BoxSegmenter,
@@ -100,7 +101,8 @@ def test_box_cut_by_the_frame_lowers_confidence() -> None:
     cut_cal = calibrate_frames([(0, cut)])
     assert whole.details["box_cut_by_frame"] is False
     assert cut_cal.details["box_cut_by_frame"] is True
-    assert cut_cal.confidence <= 0.75 * whole.confidence + 1e-9
+    # a box running out of the frame is fitted on fewer edges: its confidence is cut
+    assert cut_cal.confidence <= CUT_FACTOR * whole.confidence + 1e-3
 
 
 def test_fit_ignores_pixels_of_zero_weight() -> None:

@@ -38,6 +38,9 @@ AUTOMATIC_METHODS = ("auto", "marker")
 # untouched), with the learned mask on wooden tables (``wood``): 0.4 is the lowest confidence
 # whose trusted results have a 95th-percentile |pitch error| <= 3° there (2.7°, but a 5.2°
 # worst case); one step (0.1) of margin: p95 2.5°, max 3.8°, 41 of 120 trusted.
+# Tried and not kept: a stricter rule for boxes cut by the frame (CUT_FACTOR 0.5, threshold
+# 0.35: 44 of 120 on tuning, p95 2.6°) let two whole wooden-table boxes 3.0° and 8.8° off
+# into the held-out trusted set (bench/bench_calibration_trust.py).
 AUTO_TRUST_CONFIDENCE = 0.5
 TOLERANCE_FULL_DEG = 2.0
 TOLERANCE_ZERO_DEG = 6.0
