@@ -9,6 +9,7 @@ from fractions import Fraction
 from pathlib import Path
 
 import av
+import cv2
 import numpy as np
 
 CODECS = {"h264": ("libx264", "mp4"), "hevc": ("libx265", "mp4"), "vp9": ("libvpx-vp9", "webm")}
@@ -42,11 +43,17 @@ def make_clip(
         stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
         stream.time_base = tb
         stream.codec_context.time_base = tb
+        # one thread and the colour conversion done here: the same frames give the same
+        # pixels on every run (multi-threaded x264, and libswscale's first conversion in a
+        # process, decoded up to 53 grey levels apart; see tests/pipeline/people_clips.write)
         if codec == "hevc":
-            stream.options = {"x265-params": "log-level=error"}
+            stream.options = {"x265-params": "log-level=error:pools=1:frame-threads=1"}
+        else:
+            stream.options = {"threads": "1"}
         for i, t in enumerate(times_s):
             rgb = frames[i % len(frames)] if frames is not None else pattern_frame(i, width, height)
-            frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
+            yuv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2YUV_I420)
+            frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
             frame.pts = round(t / tb)
             frame.time_base = tb
             for packet in stream.encode(frame):
