@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from tests.reference.conftest import members
-from tests.reference.old_files import without_angle_sample
+from tests.reference.old_files import without_angle_sample, without_member
 from worker.pipeline import reference
 from worker.pipeline.errors import InvalidReferenceError
 from worker.pipeline.reference import ReferenceParams, fileformat
@@ -51,12 +51,9 @@ def test_sample_round_trips_and_the_hash_covers_it(ref, tmp_path) -> None:
     assert back.healthy_angle_sample.shape == (ref.n_frames, 18)  # 12 x 20 s < 20,000 frames
     np.testing.assert_array_equal(back.healthy_angle_sample, ref.healthy_angle_sample)
     # Dropping the sample from the file is an edit the hash catches.
-    with zipfile.ZipFile(path) as zin, zipfile.ZipFile(tmp_path / "cut.bbtref", "w") as zout:
-        for item in zin.infolist():
-            if item.filename != "healthy_angle_sample.npy":
-                zout.writestr(item.filename, zin.read(item.filename))
+    cut = without_member(path, "healthy_angle_sample.npy", tmp_path / "cut.bbtref")
     with pytest.raises(InvalidReferenceError, match="content hash"):
-        reference.load_reference(tmp_path / "cut.bbtref")
+        reference.load_reference(cut)
 
 
 def test_an_old_file_without_the_sample_loads_with_its_own_hash(ref, tmp_path) -> None:

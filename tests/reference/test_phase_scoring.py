@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from tests.reference.conftest import SECONDS, TEST_SEED, labels_of
+from tests.reference.old_files import without_member
 from worker.pipeline import reference, scoring, synth
 from worker.pipeline.artifacts import AngleTable
 from worker.pipeline.errors import InvalidReferenceError
@@ -71,12 +72,9 @@ def test_phase_labels_are_saved_and_covered_by_the_hash(ref: Reference, tmp_path
     np.testing.assert_array_equal(back.healthy_phase, ref.healthy_phase)
     np.testing.assert_array_equal(back.healthy_phase_distance, ref.healthy_phase_distance)
     # Dropping the labels from the file is an edit the hash catches.
-    with zipfile.ZipFile(path) as zin, zipfile.ZipFile(tmp_path / "cut.bbtref", "w") as zout:
-        for item in zin.infolist():
-            if item.filename != "healthy_phase.npy":
-                zout.writestr(item.filename, zin.read(item.filename))
+    cut = without_member(path, "healthy_phase.npy", tmp_path / "cut.bbtref")
     with pytest.raises(InvalidReferenceError, match="content hash"):
-        reference.load_reference(tmp_path / "cut.bbtref")
+        reference.load_reference(cut)
 
 
 def test_an_old_reference_without_phases_loads_and_says_why(ref: Reference, tmp_path) -> None:
