@@ -23,7 +23,9 @@ import numpy as np
 from worker.pipeline import decode, video
 from worker.pipeline.analyze_file import calibrate
 from worker.pipeline.calibration.boxnet import segment_box_net
+from worker.pipeline.calibration.masks import ConsensusParams, consensus, create_segmenter
 from worker.pipeline.calibration.scenes import SceneParams, paint_arm, render_scene
+from worker.pipeline.calibration.spread import SPREAD_FRAMES, frame_pitch_spread
 from worker.pipeline.pose.base import create_estimator
 from worker.pipeline.video import TIMELINE_FPS
 
@@ -68,6 +70,17 @@ def main() -> None:
             segment_box_net(rgb)
         net_s = time.perf_counter() - t0
 
+        # A borderline box estimate also fits single frames (``spread``); time it as if this
+        # one were borderline, on the masks the calibration votes over.
+        seg = create_segmenter("wood_color")
+        small = (480, 270)  # CalibrationParams.consensus_px on a 16:9 frame
+        masks = [cv2.resize(seg.segment(rgb), small, interpolation=cv2.INTER_NEAREST)
+                 for rgb in sampled]  # fmt: skip
+        con = consensus(masks, ConsensusParams())
+        t0 = time.perf_counter()
+        spread, _ = frame_pitch_spread(masks, con.kept, (info.width, info.height))
+        spread_s = time.perf_counter() - t0
+
         est = create_estimator(args.backend)
         frames = [f.rgb for f in decode.iter_frames(clip, info, stop_index=args.pose_frames)]
         est.reset()
@@ -91,6 +104,15 @@ def main() -> None:
         (f"pose s ({args.backend}, 1 process, {per_frame * 1000:.0f} ms/frame)", f"{pose_s:.1f}"),
         ("calibration / pose", f"{100 * calib_s / pose_s:.1f} %  (target <= 10 %)"),
         ("  with the learned mask on every frame", f"{100 * (calib_s + net_s) / pose_s:.1f} %"),
+        (
+            f"per-frame spread check s ({SPREAD_FRAMES} fits, borderline only)",
+            f"{spread_s:.2f} (spread {spread:.2f}°)",
+        ),
+        ("  calibration + spread check / pose", f"{100 * (calib_s + spread_s) / pose_s:.1f} %"),
+        (
+            "  + learned mask on every frame + spread",
+            f"{100 * (calib_s + net_s + spread_s) / pose_s:.1f} %",
+        ),
     ]
     width = max(len(k) for k, _ in rows)
     for k, v in rows:

@@ -28,14 +28,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from worker.pipeline.calibration import calibrate_frames
-from worker.pipeline.calibration.automatic import AUTO_TRUST_CONFIDENCE, box_trust
+from worker.pipeline.calibration.automatic import AUTO_TRUST_CONFIDENCE, box_trust, needs_spread
 from worker.pipeline.calibration.box import BoxPose
 from worker.pipeline.calibration.boxfit import render_silhouette
 from worker.pipeline.calibration.masks import ConsensusParams, consensus, create_segmenter, iou
 from worker.pipeline.calibration.scenes import WIDE, Scene, render_scene
+from worker.pipeline.calibration.spread import frame_pitch_spread
 from worker.pipeline.calibration.wood import WoodColorParams, in_wood_band
 from worker.pipeline.errors import CalibrationError
 
@@ -56,6 +58,21 @@ def segmentation_iou(scene: Scene) -> float:
     except CalibrationError:
         return 0.0
     return iou(con.box, scene.mask > 0)
+
+
+def borderline_spread(scene: Scene) -> tuple[float, list[float], float]:
+    """The per-frame pitch spread as ``methods.auto_calibration`` measures it (same masks at
+    its working resolution, same kept frames): (degrees, the pitches, seconds of the fits)."""
+    h, w = scene.frames[0].shape[:2]
+    scale = min(1.0, 480 / max(h, w))  # CalibrationParams.consensus_px
+    small = (max(1, round(w * scale)), max(1, round(h * scale)))
+    seg = create_segmenter("wood_color")
+    masks = [cv2.resize(seg.segment(f), small, interpolation=cv2.INTER_NEAREST)
+             for f in scene.frames]  # fmt: skip
+    con = consensus(masks, ConsensusParams())
+    t0 = time.perf_counter()
+    spread, pitches = frame_pitch_spread(masks, con.kept, (w, h))
+    return spread, pitches, time.perf_counter() - t0
 
 
 def bucket(row: dict[str, Any], threshold: float) -> str:
@@ -90,25 +107,36 @@ def measure(seed: int, n_frames: int) -> dict[str, Any]:
         iou = float((sil & gt).sum() / max((sil | gt).sum(), 1))
     assert cal.pitch_deg is not None
     others = box_trust(1.0, d["frames_kept"], d["frames_used"], cal.pitch_deg, cal.roll_deg)
-    return row | {
-        "est_pitch": cal.pitch_deg,
-        "est_roll": cal.roll_deg,
-        "err": abs(cal.pitch_deg - truth_p),
-        "roll_err": abs(cal.roll_deg - truth_r),
-        "confidence": cal.confidence,
-        "tolerance": d.get("pitch_tolerance_deg"),
-        "fit_iou": d.get("fit_iou"),
-        "cut": d.get("box_cut_by_frame"),
-        "kept": d.get("frames_kept"),
-        "learned_mask": d.get("colour_prior_took_table"),
-        "focal": None if not pose else pose[6],
-        "yaw": d.get("yaw_deg"),
-        "area": d.get("box_area_frac"),
-        "best_frame_iou": d.get("best_frame_iou"),
-        "other_rules_ok": not others,
-        "iou": iou,
-        "seconds": time.perf_counter() - t0,
-    }
+    spread: dict[str, Any] = {}
+    if not others and needs_spread(cal.confidence):
+        deg, pitches, secs = borderline_spread(scene)
+        spread = {"spread": deg, "frame_pitches": pitches, "spread_s": secs}
+    rule = box_trust(cal.confidence, d["frames_kept"], d["frames_used"], cal.pitch_deg,
+                     cal.roll_deg, spread.get("spread"))  # fmt: skip
+    return (
+        row
+        | spread
+        | {
+            "trusted": not rule,
+            "est_pitch": cal.pitch_deg,
+            "est_roll": cal.roll_deg,
+            "err": abs(cal.pitch_deg - truth_p),
+            "roll_err": abs(cal.roll_deg - truth_r),
+            "confidence": cal.confidence,
+            "tolerance": d.get("pitch_tolerance_deg"),
+            "fit_iou": d.get("fit_iou"),
+            "cut": d.get("box_cut_by_frame"),
+            "kept": d.get("frames_kept"),
+            "learned_mask": d.get("colour_prior_took_table"),
+            "focal": None if not pose else pose[6],
+            "yaw": d.get("yaw_deg"),
+            "area": d.get("box_area_frac"),
+            "best_frame_iou": d.get("best_frame_iou"),
+            "other_rules_ok": not others,
+            "iou": iou,
+            "seconds": time.perf_counter() - t0,
+        }
+    )
 
 
 def band_table(rows: list[dict[str, Any]], title: str) -> None:
@@ -153,15 +181,43 @@ def bucket_table(rows: list[dict[str, Any]], title: str) -> None:
     print(f"{'(scenes)':>18} {len(rows):>5} {wood:>7} {len(rows) - wood:>6}")
 
 
+def shipped_table(rows: list[dict[str, Any]], title: str) -> None:
+    """The shipped rule (``trusted``: confidence, or a steady per-frame spread when borderline)
+    by table type: coverage, median / p95 / max |pitch error| and box mIoU of the trusted."""
+    print(f"\n{title}: as shipped (box_trust with the per-frame spread), by table")
+    print(f"{'table':>8} {'trusted':>9} {'cover':>6} {'median':>7} {'p95':>6} {'max':>6} "
+          f"{'mIoU':>6} {'promoted':>9}")  # fmt: skip
+    for name, sel in (("all", rows), ("wooden", [r for r in rows if r["wooden_table"]]),
+                      ("other", [r for r in rows if not r["wooden_table"]])):  # fmt: skip
+        tr = [r for r in sel if r.get("trusted")]
+        e = np.array([r["err"] for r in tr] or [np.nan])
+        m = np.array([r["iou"] for r in tr] or [np.nan])
+        up = sum(r["confidence"] < AUTO_TRUST_CONFIDENCE for r in tr)
+        print(f"{name:>8} {len(tr):>4}/{len(sel):<4} {len(tr) / max(len(sel), 1):>6.0%} "
+              f"{np.median(e):>7.2f} {np.percentile(e, 95):>6.2f} {e.max():>6.2f} "
+              f"{m.mean():>6.3f} {up:>9}")  # fmt: skip
+    bord = [r for r in rows if "spread" in r]
+    if bord:
+        secs = np.array([r["spread_s"] for r in bord])
+        print(
+            f"  borderline scenes fitted frame by frame: {len(bord)}, per-frame fits median "
+            f"{np.median(secs):.2f} s, max {secs.max():.2f} s (4 frames 640x360)"
+        )
+        for r in sorted(bord, key=lambda r: r["spread"]):
+            print(f"    seed {r['seed']:>6} conf {r['confidence']:.2f} spread {r['spread']:5.2f}° "
+                  f"|e| {r['err']:5.2f}° trusted {r['trusted']}")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--tune", type=int, default=80)
+    ap.add_argument("--tune-from", type=int, default=0, help="first tuning seed")
     ap.add_argument("--held-out", type=int, default=40)
     ap.add_argument("--frames", type=int, default=6)
     ap.add_argument("--jsonl", type=Path, default=None, help="also write every row here")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
-    tune = [measure(s, args.frames) for s in range(args.tune)]
+    tune = [measure(s, args.frames) for s in range(args.tune_from, args.tune)]
     held = [measure(HELD_OUT_BASE + s, args.frames) for s in range(args.held_out)]
     if args.jsonl:
         with args.jsonl.open("w") as fh:
@@ -181,8 +237,10 @@ def main() -> None:
     print(f"\nlowest threshold with p95 <= 3° on tuning: {chosen}; with one step of margin: "
           f"{margin} (shipped: AUTO_TRUST_CONFIDENCE = {AUTO_TRUST_CONFIDENCE})")  # fmt: skip
     bucket_table(tune, "TUNING")
+    shipped_table(tune, "TUNING")
     band_table(held, f"HELD-OUT scenes (seeds {HELD_OUT_BASE}.., never tuned on)")
     bucket_table(held, "HELD-OUT")
+    shipped_table(held, "HELD-OUT")
     st = trusted_stats(held, AUTO_TRUST_CONFIDENCE)
     print(f"\nheld-out at {AUTO_TRUST_CONFIDENCE}: trusted {st['trusted']}/{len(held)} "
           f"({st['coverage']:.0%}), median |e| {st['median_err']:.2f}°, p95 {st['p95_err']:.2f}°, "

@@ -8,7 +8,9 @@ result in [0, 1] and says whether it is ``trusted``:
 - box: confidence >= ``AUTO_TRUST_CONFIDENCE`` (chosen by measurement on rendered scenes of
   known pitch, ``bench/bench_calibration_trust.py``: trusted results have a 95th-percentile
   pitch error <= 3°), the box kept in at least ``MIN_KEPT_FRAMES`` frames and half of those
-  sampled (consistent across frames), and a plausible camera (``plausible``);
+  sampled (consistent across frames), and a plausible camera (``plausible``); a borderline
+  confidence (``SPREAD_BAND``) is enough when fits to single frames agree on the pitch
+  (``spread.frame_pitch_spread`` <= ``BOX_MAX_SPREAD_DEG``, when the caller measured it);
 - marker: found in at least ``MIN_KEPT_FRAMES`` frames and half of those searched, its per-frame
   pitch steady (spread <= ``MARKER_MAX_SPREAD_DEG``), an unambiguous pose, and a plausible camera.
 
@@ -48,6 +50,11 @@ CUT_FACTOR = 0.75
 MIN_KEPT_FRAMES = 3
 MIN_KEPT_FRAC = 0.5
 MARKER_MAX_SPREAD_DEG = 3.0
+# A borderline box estimate (confidence in SPREAD_BAND) is trusted when fits to single frames
+# agree (``spread.frame_pitch_spread`` <= BOX_MAX_SPREAD_DEG). Chosen on the tuning scenes
+# (seeds 0-119, 4 frames): there the right ones spread 1.0-1.3°, the nearest wrong one 2.0°.
+SPREAD_BAND = (0.3, AUTO_TRUST_CONFIDENCE)
+BOX_MAX_SPREAD_DEG = 1.5
 MARKER_MAX_AMBIGUITY = 0.85
 
 # The range a BBT camera uses: level to steeply down, nearly level side to side. A few degrees
@@ -81,24 +88,36 @@ def verdict(method: str, problems: list[str], confidence: float) -> str:
     return f"Not applied: the estimate from {source} is not trusted: " + "; ".join(problems) + "."
 
 
+def needs_spread(confidence: float) -> bool:
+    """Whether a box estimate of this confidence is borderline: the per-frame spread decides."""
+    return SPREAD_BAND[0] <= confidence < SPREAD_BAND[1]
+
+
 def box_trust(
-    confidence: float, kept: int, sampled: int, pitch_deg: float, roll_deg: float
-) -> list[str]:
+    confidence: float, kept: int, sampled: int, pitch_deg: float, roll_deg: float,
+    frame_spread_deg: float | None = None,
+) -> list[str]:  # fmt: skip
     """Why a box estimate is not trusted; [] when it is.
 
     Args:
         confidence: ``box_confidence``, [0, 1].
         kept: frames whose box mask passed the paper's filter; sampled: frames looked at.
         pitch_deg, roll_deg: the estimate, degrees.
+        frame_spread_deg: spread of the pitches fitted to single frames (degrees), measured
+            for borderline confidences (``needs_spread``); None = not measured.
     """
     problems = []
     if kept < MIN_KEPT_FRAMES or kept < MIN_KEPT_FRAC * sampled:
         problems.append(f"the box was seen consistently in only {kept} of {sampled} frames")
-    if confidence < AUTO_TRUST_CONFIDENCE:
+    steady = (frame_spread_deg is not None and needs_spread(confidence)
+              and frame_spread_deg <= BOX_MAX_SPREAD_DEG)  # fmt: skip
+    if confidence < AUTO_TRUST_CONFIDENCE and not steady:
         problems.append(
             f"the fitted box does not match what was found well enough (confidence "
-            f"{confidence:.2f}, {AUTO_TRUST_CONFIDENCE:.2f} needed)"
-        )
+            f"{confidence:.2f}, {AUTO_TRUST_CONFIDENCE:.2f} needed"
+            + (f"; fits to single frames differ by {frame_spread_deg:.1f}°)"
+               if frame_spread_deg is not None and needs_spread(confidence) else ")")
+        )  # fmt: skip
     return problems + plausible(pitch_deg, roll_deg)
 
 
