@@ -100,12 +100,6 @@ def _view(path: Path, params: analysis.AnalysisParams, at=None):  # type: ignore
     return view, found
 
 
-def fill(a: np.ndarray) -> np.ndarray:
-    ok = np.isfinite(a.reshape(len(a), -1)).all(1)
-    idx = np.flatnonzero(ok)
-    return np.array([a[i] if ok[i] else a[idx[np.argmin(abs(idx - i))]] for i in range(len(a))])
-
-
 def tracked(pose) -> float:  # type: ignore[no-untyped-def]
     arm = [BODY_INDEX[f"{pose.hand}_{j}"] for j in ("shoulder", "elbow", "wrist")]
     return float(((pose.hand_score >= 0.5) & (pose.body_visibility[:, arm] >= 0.5).all(1)).mean())
@@ -117,20 +111,9 @@ def occlusion_rows(label: str, frames: list[np.ndarray], fps: float, tmp: Path) 
     before = analysis.AnalysisParams(video=vp, people=False, max_hand_gap_frames=0,
                                      backend_options=BEFORE.backend_options)  # fmt: skip
     clean = analysis.analyze(pc.write(tmp / "clean.mp4", frames, fps), "right", after)
-    b, h = clean.pose.body_image, fill(clean.pose.hand_image)
-    wrist = fill(b[:, BODY_INDEX["right_wrist"]])
-    fore = wrist - fill(b[:, BODY_INDEX["right_elbow"]])
-    sw = float(np.nanmedian(np.linalg.norm(b[:, 0] - b[:, 1], axis=1)))
-    palm = h[:, 9] - h[:, 0]
-    size = float(np.median(np.linalg.norm(palm, axis=1)))
-    tips = h[:, [8, 12, 16, 20]].mean(1)
-    # name: (centres, along, length, width, colour) of the rectangle pasted on each frame.
-    spec = {
-        "brace": (wrist - 0.15 * fore, fore, 0.35 * sw,
-                  0.3 * float(np.linalg.norm(fore, axis=1).mean()), (25, 25, 30)),
-        "bar": (0.5 * (h[:, 9] + tips), palm, 2.0 * size, 0.35 * size, (150, 120, 90)),
-        "block": (h[:, [2, 5]].mean(1), palm, 0.7 * size, 0.7 * size, (200, 40, 40)),
-    }  # fmt: skip
+    spec = pc.occluders(clean.pose)
+    h = pc.nearest_filled(clean.pose.hand_image)
+    size = float(np.median(np.linalg.norm(h[:, 9] - h[:, 0], axis=1)))  # palm, px
     rows = [[f"{label} clean", f"{tracked(clean.pose):.2f}", f"{clean.angles.valid.mean():.2f}"]]
     for name, (centres, along, length, width, colour) in spec.items():
         occ = pc.band(frames, centres, along, length, width, colour)

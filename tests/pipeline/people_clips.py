@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from worker.pipeline import decode, video
+from worker.pipeline.pose.base import BODY_INDEX, PoseSequence
 
 BACKGROUND = 70
 
@@ -204,3 +205,33 @@ def fingers_seen(covered: np.ndarray, most: int = 2) -> np.ndarray:
     """(N,) bool: a person can see the fingers: no finger has more than ``most`` of its four
     keypoints under the occluder (``covered`` (N, 21) from ``under`` on the clean hand)."""
     return np.all([covered[:, list(f)].sum(axis=1) <= most for f in FINGERS], axis=0)
+
+
+def nearest_filled(a: np.ndarray) -> np.ndarray:
+    """(T, ...) with every NaN frame replaced by the nearest finite frame."""
+    ok = np.isfinite(a.reshape(len(a), -1)).all(axis=1)
+    idx = np.flatnonzero(ok)
+    return np.array([a[i] if ok[i] else a[idx[np.argmin(abs(idx - i))]] for i in range(len(a))])
+
+
+# (centres (N, 2) px, direction (N, 2), length px, width px, RGB colour): a ``band`` rectangle
+Occluder = tuple[np.ndarray, np.ndarray, float, float, tuple[int, int, int]]
+
+
+def occluders(pose: PoseSequence) -> dict[str, Occluder]:
+    """Where to paste each occluder on a clip, from the clean clip's ``pose`` (right hand):
+    "brace", a dark band over the forearm just above the wrist; "bar", a box wall across the
+    fingers; "block", a red block in the grasp. Frames without keypoints use the nearest ones."""
+    body, hand = pose.body_image, nearest_filled(pose.hand_image)
+    wrist = nearest_filled(body[:, BODY_INDEX["right_wrist"]])
+    fore = wrist - nearest_filled(body[:, BODY_INDEX["right_elbow"]])
+    shoulders = float(np.nanmedian(np.linalg.norm(body[:, 0] - body[:, 1], axis=1)))
+    palm = hand[:, 9] - hand[:, 0]
+    size = float(np.median(np.linalg.norm(palm, axis=1)))
+    tips = hand[:, [8, 12, 16, 20]].mean(axis=1)
+    return {
+        "brace": (wrist - 0.15 * fore, fore, 0.35 * shoulders,
+                  0.3 * float(np.linalg.norm(fore, axis=1).mean()), (25, 25, 30)),
+        "bar": (0.5 * (hand[:, 9] + tips), palm, 2.0 * size, 0.35 * size, (150, 120, 90)),
+        "block": (hand[:, [2, 5]].mean(axis=1), palm, 0.7 * size, 0.7 * size, (200, 40, 40)),
+    }  # fmt: skip

@@ -42,13 +42,6 @@ def tracked(pose: PoseSequence) -> np.ndarray:
     return (pose.hand_score >= 0.5) & (pose.body_visibility[:, arm] >= 0.5).all(axis=1)
 
 
-def nearest_filled(a: np.ndarray) -> np.ndarray:
-    """(T, ...) with every NaN frame replaced by the nearest finite frame."""
-    flat = np.isfinite(a.reshape(len(a), -1)).all(axis=1)
-    idx = np.flatnonzero(flat)
-    return np.array([a[i] if flat[i] else a[idx[np.argmin(abs(idx - i))]] for i in range(len(a))])
-
-
 @pytest.fixture(scope="module")
 def clips(media_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     import cv2
@@ -58,17 +51,8 @@ def clips(media_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str
     d = tmp_path_factory.mktemp("occlusion")
     clean_path = pc.write(d / "clean.mp4", frames, FPS)
     clean = analysis.analyze(clean_path, "right", AFTER)
-    body, hand = clean.pose.body_image, nearest_filled(clean.pose.hand_image)
-    wrist = nearest_filled(body[:, BODY_INDEX["right_wrist"]])
-    fore = wrist - nearest_filled(body[:, BODY_INDEX["right_elbow"]])
-    sw = float(np.nanmedian(np.linalg.norm(body[:, 0] - body[:, 1], axis=1)))
-    palm = hand[:, 9] - hand[:, 0]
-    size = float(np.median(np.linalg.norm(palm, axis=1)))
-    at = {
-        "brace": (wrist - 0.15 * fore, fore, 0.35 * sw,
-                  0.3 * float(np.linalg.norm(fore, axis=1).mean()), (25, 25, 30)),
-        "block": (hand[:, [2, 5]].mean(axis=1), palm, 0.7 * size, 0.7 * size, (200, 40, 40)),
-    }  # fmt: skip
+    hand = pc.nearest_filled(clean.pose.hand_image)
+    at = {name: spec for name, spec in pc.occluders(clean.pose).items() if name != "bar"}
     out: dict[str, object] = {"clean": clean}
     for name, (centres, along, length, width, colour) in at.items():
         occluded = pc.band(frames, centres, along, length, width, colour)
