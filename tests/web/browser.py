@@ -51,3 +51,12 @@ def page(artifacts_dir: Path) -> Iterator[Any]:
         pg = browser.new_page(viewport={"width": 1280, "height": 1000})
         yield pg
         browser.close()
+
+
+def log_in(page: Any, base_url: str, email: str, password: str) -> None:
+    """Log ``email`` in through the login form; returns on the patient list."""
+    page.goto(f"{base_url}/login")
+    page.fill("input[name=email]", email)
+    page.fill("input[name=password]", password)
+    page.click("button[type=submit]")
+    page.wait_for_url("**/patients")

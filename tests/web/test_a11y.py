@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 
-from .browser import ARGS, CHROMIUM
+from .browser import ARGS, CHROMIUM, log_in
 from .conftest import PASSWORD
 from .report_seed import seed_patient
 
@@ -56,11 +56,7 @@ def test_pages_have_no_serious_violations(
     rec = visit.recordings[0]
     auth.make_user("therapist", "a11y@clinic.test")
     page = axe_page
-    page.goto(f"{live_server}/login")
-    page.fill("input[name=email]", "a11y@clinic.test")
-    page.fill("input[name=password]", PASSWORD)
-    page.click("button[type=submit]")
-    page.wait_for_url("**/patients")
+    log_in(page, live_server, "a11y@clinic.test", PASSWORD)
     found: dict[str, list[str]] = {}
     for name, path in (
         ("patients", "/patients"),

@@ -14,6 +14,7 @@ import pytest
 from app.models import Recording
 from worker.pipeline import artifacts
 
+from .browser import log_in
 from .conftest import PASSWORD, purge_queues
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -59,11 +60,7 @@ def test_admin_builds_activates_and_sees_rescoring(
     rec_id = patient.visits[0].recordings[0].id
     auth.make_user("admin", "admin@clinic.test")
 
-    page.goto(f"{live_server}/login")
-    page.fill("input[name=email]", "admin@clinic.test")
-    page.fill("input[name=password]", PASSWORD)
-    page.click("button[type=submit]")
-    page.wait_for_url("**/patients")
+    log_in(page, live_server, "admin@clinic.test", PASSWORD)
     page.goto(f"{live_server}/admin/references")
     # the bad recording is left out by default, with its reason; the others are in
     assert not page.is_checked(f"#use-{bad.id}")

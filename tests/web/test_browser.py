@@ -8,6 +8,7 @@ from typing import Any
 
 import pytest
 
+from .browser import log_in
 from .conftest import PASSWORD, purge_queues
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -84,11 +85,7 @@ def test_demo_dashboard_screenshots(
     patient = db.query(Patient).filter_by(code="SYN-P01").one()
     ref = db.query(ReferenceSet).one()
     auth.make_user("admin", "admin@clinic.test")
-    page.goto(f"{live_server}/login")
-    page.fill("input[name=email]", "admin@clinic.test")
-    page.fill("input[name=password]", PASSWORD)
-    page.click("button[type=submit]")
-    page.wait_for_url("**/patients")
+    log_in(page, live_server, "admin@clinic.test", PASSWORD)
     page.goto(f"{live_server}/patients/{patient.id}/report")
     for plot in ("score-plot", "blocks-plot", "umap-plot", "arm-plot", "finger-plot"):
         page.wait_for_selector(f"#{plot}[data-rendered='1'] .main-svg", timeout=30_000)
@@ -117,11 +114,7 @@ def test_therapist_reads_a_three_visit_report(
     out.mkdir(exist_ok=True)
     patient = seed_patient(db, tmp_path, noise={n: 0.5 for n in ANGLE_NAMES} | {"trunk": 40.0})
     auth.make_user("therapist", "walk@clinic.test")
-    page.goto(f"{live_server}/login")
-    page.fill("input[name=email]", "walk@clinic.test")
-    page.fill("input[name=password]", PASSWORD)
-    page.click("button[type=submit]")
-    page.wait_for_url("**/patients")
+    log_in(page, live_server, "walk@clinic.test", PASSWORD)
     assert page.locator("#patients td.latest-score").first.inner_text().strip()[0].isdigit()
     page.click(f"text={patient.code}")
     page.click("text=Report across visits")

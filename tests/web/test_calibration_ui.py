@@ -477,15 +477,12 @@ def test_browser_click_four_corners(
     auth: Any, db: Any, analysed: Analysed, live_server: str, page: Any, artifacts_dir: Path
 ) -> None:
     """Headless Chromium: click the rim's corners on the frame, apply, see the new pitch."""
+    from .browser import log_in
     from .conftest import PASSWORD
 
     auth.make_user("therapist", "calib@clinic.test")
     rid = analysed.rec.id
-    page.goto(f"{live_server}/login")
-    page.fill("input[name=email]", "calib@clinic.test")
-    page.fill("input[name=password]", PASSWORD)
-    page.click("button[type=submit]")
-    page.wait_for_url("**/patients")
+    log_in(page, live_server, "calib@clinic.test", PASSWORD)
     page.goto(f"{live_server}/recordings/{rid}")
     assert page.is_visible("#calibration-banner")
     assert page.locator("#calib-outline").count() == 0  # an untrusted estimate: no box drawn

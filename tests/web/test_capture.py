@@ -23,7 +23,7 @@ from app.config import get_settings
 from app.models import Recording
 from worker.pipeline.calibration.device import gravity_calibration, sidecar_path
 
-from .browser import ARGS, CHROMIUM
+from .browser import ARGS, CHROMIUM, log_in
 from .conftest import PASSWORD, purge_queues, wait_status
 
 G = 9.80665
@@ -171,11 +171,7 @@ def test_phone_capture_end_to_end(
     auth.make_user("therapist", "phone@clinic.test")
     visit = factory("visit")
     page = camera_page
-    page.goto(f"{live_server}/login")
-    page.fill("input[name=email]", "phone@clinic.test")
-    page.fill("input[name=password]", PASSWORD)
-    page.click("button[type=submit]")
-    page.wait_for_url("**/patients")
+    log_in(page, live_server, "phone@clinic.test", PASSWORD)
     cdp = page.context.new_cdp_session(page)
     cdp.send("Emulation.setSensorOverrideEnabled", {"enabled": True, "type": "gravity"})
     for pitch, roll, angle in ((20.0, 3.0, 0), (35.0, -4.0, 90)):

@@ -14,6 +14,7 @@ import pytest
 
 from tests.pipeline import people_clips as pc
 
+from .browser import log_in
 from .conftest import PASSWORD, purge_queues
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -42,11 +43,7 @@ def test_choosing_the_other_person_reruns_for_her(
     assert resp.status_code in (201, 303), resp.text
     rec_id = int(re.search(r"/recordings/(\d+)", resp.headers.get("location", resp.text))[1])  # type: ignore[index]
     auth.make_user("therapist", "people@clinic.test")
-    page.goto(f"{live_server}/login")
-    page.fill("input[name=email]", "people@clinic.test")
-    page.fill("input[name=password]", PASSWORD)
-    page.click("button[type=submit]")
-    page.wait_for_url("**/patients")
+    log_in(page, live_server, "people@clinic.test", PASSWORD)
     page.goto(f"{live_server}/recordings/{rec_id}")
     page.wait_for_selector("#status[data-status=done]", timeout=240_000)
     page.wait_for_selector("#people .person-box", timeout=30_000)
