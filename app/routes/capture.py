@@ -9,22 +9,21 @@ queued, so the worker calibrates from them (method ``device``).
 
 from __future__ import annotations
 
-import logging
 from functools import partial
 
 from fastapi import APIRouter, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, Response
-from starlette.requests import ClientDisconnect
 
 from app import storage
 from app.deps import CsrfDep, CurrentUser, SessionDep, SettingsDep, VisitDep
-from app.services import capture, jobs, recordings
+from app.models import Recording
+from app.routes.recordings import receive_upload
+from app.services import capture
 from app.services.capture import CaptureError
-from app.services.recordings import SIDES, UploadError
+from app.services.recordings import SIDES
 from app.templating import render
 
-log = logging.getLogger(__name__)
 router = APIRouter(dependencies=[CsrfDep])
 
 
@@ -51,37 +50,19 @@ async def capture_gravity(
 async def capture_upload(
     request: Request, session: SessionDep, settings: SettingsDep, user: CurrentUser, visit: VisitDep
 ) -> Response:
-    """The recorded video (raw body), with ``?gravity=TOKEN`` from ``capture_gravity``."""
-    qp = request.query_params
-    await run_in_threadpool(jobs.release_connection, session)
+    """The recorded video (raw body), with ``?gravity=TOKEN`` from ``capture_gravity``: the
+    visit's ordinary upload, the samples moved beside the stored video before it is queued."""
+    token = request.query_params.get("gravity", "")
     try:
-        meta = recordings.parse_meta(hand=qp.get("hand", ""), side=qp.get("side", ""),
-                                     block_count=qp.get("block_count", ""),
-                                     filename=qp.get("filename", "capture.webm"))  # fmt: skip
-        length = request.headers.get("content-length")
-        stored = await recordings.stream_to_disk(
-            request.stream(),
-            settings=settings,
-            declared_length=int(length) if length and length.isdigit() else None,
-        )
-        rec = await run_in_threadpool(
-            partial(recordings.create_recording, session, settings=settings, stored=stored,
-                    meta=meta, user=user, visit=visit)
-        )  # fmt: skip
+        capture.check_token(token)  # before the body streams: a bad token stores nothing
+    except CaptureError as exc:
+        return JSONResponse({"ok": False, "error": exc.message}, status_code=400)
+
+    def attach(rec: Recording) -> dict[str, object]:
         assert rec.video_path is not None
         video = storage.media_path(rec.video_path, settings)
-        attached = capture.attach(qp.get("gravity", ""), video, settings=settings)
-    except ClientDisconnect:
-        session.rollback()
-        return JSONResponse({"ok": False, "error": "The upload was interrupted."}, status_code=400)
-    except (UploadError, CaptureError) as exc:
-        session.rollback()
-        status = exc.status if isinstance(exc, UploadError) else 400
-        return JSONResponse({"ok": False, "error": exc.message}, status_code=status)
-    sent = await run_in_threadpool(
-        partial(jobs.enqueue_upload, session, user=user, recording=rec, detail="phone capture")
-    )
-    log.info("recording %s captured on a phone (gravity: %s)", rec.id, attached)
-    body = {"ok": True, "id": rec.id, "url": f"/recordings/{rec.id}", "queued": sent,
-            "gravity": attached}  # fmt: skip
-    return JSONResponse(body, status_code=201)
+        return {"gravity": capture.attach(token, video, settings=settings)}
+
+    return await receive_upload(request, session, settings, user, visit=visit,
+                                default_filename="capture.webm", after_store=attach,
+                                detail="phone capture")  # fmt: skip

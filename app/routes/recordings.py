@@ -4,6 +4,7 @@ deletion (soft, by any user) and the admin's page of deleted recordings (restore
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 
@@ -49,8 +50,15 @@ async def receive_upload(
     *,
     visit: Visit | None = None,
     healthy: HealthySubject | None = None,
+    default_filename: str = "",
+    after_store: Callable[[Recording], dict[str, object]] | None = None,
+    detail: str | None = None,
 ) -> Response:
     """Stream the request body (the raw file) to storage; JSON answer for the page's XHR.
+
+    ``after_store(recording)`` runs once the row and its video are stored, before the job is
+    queued (the phone capture moves its gravity samples beside the video there); what it
+    returns joins the answer. ``detail`` goes into the upload's audit event.
 
     No database connection is held while the body streams: the login and the visit were
     checked on ``session`` by the dependencies, which is committed and closed (its connection
@@ -63,7 +71,7 @@ async def receive_upload(
             hand=qp.get("hand", ""),
             side=qp.get("side", ""),
             block_count=qp.get("block_count", ""),
-            filename=qp.get("filename", ""),
+            filename=qp.get("filename", default_filename),
             camera_setup=qp.get("camera_setup", ""),
             blur_video=qp.get("blur_video", ""),
         )
@@ -78,6 +86,7 @@ async def receive_upload(
             partial(recordings.create_recording, session, settings=settings, stored=stored,
                     meta=meta, user=user, visit=visit, healthy_subject=healthy)
         )  # fmt: skip
+        extra = after_store(rec) if after_store is not None else {}
     except ClientDisconnect:
         session.rollback()  # the part file is already gone (stream_to_disk cleans up)
         log.info("upload interrupted by the client")
@@ -88,9 +97,11 @@ async def receive_upload(
         if exc.existing_id:
             body["existing_url"] = f"/recordings/{exc.existing_id}"
         return JSONResponse(body, status_code=exc.status)
-    sent = await run_in_threadpool(partial(jobs.enqueue_upload, session, user=user, recording=rec))
-    log.info("recording %s uploaded (%d bytes)", rec.id, rec.size_bytes or 0)
-    body = {"ok": True, "id": rec.id, "url": f"/recordings/{rec.id}", "queued": sent}
+    sent = await run_in_threadpool(
+        partial(jobs.enqueue_upload, session, user=user, recording=rec, detail=detail)
+    )
+    log.info("recording %s uploaded (%d bytes) %s", rec.id, rec.size_bytes or 0, extra or "")
+    body = {"ok": True, "id": rec.id, "url": f"/recordings/{rec.id}", "queued": sent, **extra}
     if not sent:
         body["message"] = "Stored; the analysis starts when the job queue is back."
     return JSONResponse(body, status_code=201)

@@ -100,6 +100,12 @@ def prune_pending(*, settings: Settings, max_age_s: float = PENDING_TTL_S) -> in
     return gone
 
 
+def check_token(token: str) -> None:
+    """Raises CaptureError when ``token`` is given but is not one ``store_pending`` makes."""
+    if token and not TOKEN.match(token):
+        raise CaptureError("The gravity samples' token is not valid.")
+
+
 def attach(token: str, video: Path, *, settings: Settings) -> bool:
     """Move the samples named ``token`` beside ``video`` as its sidecar; False when none.
 
@@ -110,8 +116,7 @@ def attach(token: str, video: Path, *, settings: Settings) -> bool:
 
     if not token:
         return False
-    if not TOKEN.match(token):
-        raise CaptureError("The gravity samples' token is not valid.")
+    check_token(token)
     pending = _pending_dir(settings) / f"{token}.json"
     if not pending.is_file():
         return False

@@ -66,7 +66,7 @@ def test_phone_moved_uses_the_steady_part_and_says_so() -> None:
     assert not cal.trusted and "held still for only" in cal.details["reason"]
 
 
-def test_capture_page_and_gravity_upload(auth: Any, client: Any, factory: Any) -> None:
+def test_capture_page_and_gravity_upload(auth: Any, client: Any, db: Any, factory: Any) -> None:
     visit = factory("visit")
     token = auth.login()
     r = client.get(f"/visits/{visit.id}/capture")
@@ -80,6 +80,11 @@ def test_capture_page_and_gravity_upload(auth: Any, client: Any, factory: Any) -
     ok = client.post(url, content=json.dumps(doc).encode(), headers={"X-CSRF-Token": token})
     assert ok.status_code == 201 and ok.json()["token"]
     assert client.post(url, content=b"{}").status_code == 403  # CSRF
+    # a malformed token is refused before the video is stored: no recording is made
+    up = client.post(f"/visits/{visit.id}/capture/recordings?gravity=bad%20token&hand=left",
+                     content=b"not a video", headers={"X-CSRF-Token": token})  # fmt: skip
+    assert up.status_code == 400 and "token is not valid" in up.json()["error"]
+    assert db.query(Recording).filter(Recording.visit_id == visit.id).count() == 0
 
 
 def test_pending_samples_whose_video_never_came_are_swept() -> None:
