@@ -1,6 +1,6 @@
-"""Number formatting for the report pages, as the templates' ``m`` (``_macros.html``'s ``n``
-and ``signed``, in Python: a three-visit report formats some 400 numbers, and a Jinja macro
-call costs several times a Python call)."""
+"""Number formatting for the report pages, as the templates' ``m`` (in Python, not Jinja
+macros: a three-visit report formats some 400 numbers, and a macro call costs several times a
+Python call)."""
 
 from __future__ import annotations
 
