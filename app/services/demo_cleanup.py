@@ -35,6 +35,7 @@ from app.models import (
     Score,
     Visit,
 )
+from app.services.demo import real_data
 
 ALL = {INCLUDE_DELETED: True}
 
@@ -107,15 +108,9 @@ class Pollution:
         return out
 
 
-def _real_data(session: Session) -> list[str]:
-    from app.services.demo import real_data
-
-    return real_data(session)
-
-
 def find(session: Session) -> Pollution:
     """What an old ``bbt demo`` left among the clinic's real data (reads only)."""
-    found = Pollution(real=_real_data(session))
+    found = Pollution(real=real_data(session))
     for p in session.scalars(
         select(Patient).where(Patient.synthetic.is_(True)).order_by(Patient.id)
     ):
