@@ -43,6 +43,16 @@ def test_round_trip(tmp_path: Path) -> None:
     assert artifacts.read_summary(tmp_path)["synthetic"] is True
 
 
+def test_an_uncalibrated_summary_states_no_orientation(tmp_path: Path) -> None:
+    write_synthetic(tmp_path, pitch=30.0)
+    block = artifacts.read_summary(tmp_path)["calibration"]
+    assert block["pitch_deg"] is None and block["roll_deg"] is None  # not a measured 0.0° roll
+    assert block["applied"] is False
+    artifacts.recalibrate(tmp_path, Calibration(30.0, 2.5, "corners", 0.9))
+    block = artifacts.read_summary(tmp_path)["calibration"]
+    assert block["pitch_deg"] == 30.0 and block["roll_deg"] == 2.5 and block["applied"] is True
+
+
 def test_recalibrate_fixes_the_trunk_and_only_the_trunk(tmp_path: Path) -> None:
     before = write_synthetic(tmp_path, pitch=30.0).angles
     assert np.allclose(before.values[:, TRUNK], 30.0)  # camera tilt read as a lean

@@ -204,7 +204,8 @@ def _calibration_block(cal: Calibration, angles: Angles) -> dict[str, Any]:
     )
     return {
         "pitch_deg": cal.pitch_deg,
-        "roll_deg": cal.roll_deg,
+        # No pitch, no orientation: a roll of 0.0 beside a null pitch would read as measured.
+        "roll_deg": cal.roll_deg if cal.pitch_deg is not None else None,
         "method": cal.method,
         "confidence": cal.confidence,
         "calibrated": applied,
