@@ -1,16 +1,25 @@
 """Published Box and Block Test norms by age and sex, and the line the report shows.
 
-Only values transcribed from the cited source may go into ``TABLES`` (a row: sex, age range,
-hand, mean, SD). The source tables could not be obtained while this version was written, so
-``TABLES`` is empty and the report says "norms not available in this version" beside the
-citation, rather than showing numbers typed from memory. Filling ``TABLES`` from the articles
-(Table 2 of each) is all that is needed to show them.
+Only values transcribed from the cited sources may be compared with. The source tables could
+not be obtained while this version was written, so no values ship with the code (none typed
+from memory); a clinic loads them from its own copy of the articles with
+``bbt norms import FILE.csv`` (``read_table`` checks every row), stored as
+``<var_dir>/norms.csv``. Until then the report says the norms are not loaded, beside the
+citations.
+
+CSV columns (header required): ``source`` ("adult" = CITATIONS[0], "6-19" = CITATIONS[1]),
+``sex`` (female|male), ``age_from``, ``age_to`` (years, inclusive), ``hand`` (right|left),
+``mean``, ``sd`` (blocks in 60 s).
 """
 
 from __future__ import annotations
 
+import csv
 import datetime as dt
+import io
+import logging
 from dataclasses import dataclass
+from pathlib import Path
 
 CITATIONS = (
     "Mathiowetz V, Volland G, Kashman N, Weber K. Adult norms for the Box and Block Test of "
@@ -18,6 +27,11 @@ CITATIONS = (
     "Mathiowetz V, Federman S, Wiemer D. Box and Block Test of manual dexterity: norms for "
     "6–19 year olds. Can J Occup Ther. 1985;52(5):241–245.",
 )
+# source name -> (index into CITATIONS, ages the article covers)
+SOURCES = {"adult": (0, (20, 94)), "6-19": (1, (6, 19))}
+COLUMNS = ("source", "sex", "age_from", "age_to", "hand", "mean", "sd")
+TABLE_FILE = "norms.csv"
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -33,13 +47,72 @@ class Norm:
     source: int  # index into CITATIONS
 
 
-TABLES: tuple[Norm, ...] = ()  # transcribed rows only; see the module docstring
+def read_table(text: str) -> tuple[Norm, ...]:
+    """Parse and check a norms CSV (see the module docstring).
+
+    Raises:
+        ValueError: naming the line and what is wrong: a missing column, an unknown source,
+            sex or hand, ages outside the article's range, a non-positive mean or SD, or two
+            rows for the same source, sex, hand and overlapping ages.
+    """
+    reader = csv.DictReader(io.StringIO(text))
+    missing = [c for c in COLUMNS if c not in (reader.fieldnames or [])]
+    if missing:
+        raise ValueError(f"norms CSV: missing column(s) {', '.join(missing)}; need {COLUMNS}")
+    rows: list[tuple[str, Norm]] = []
+    for line, r in enumerate(reader, start=2):
+        where = f"norms CSV line {line}"
+        if r["source"] not in SOURCES:
+            raise ValueError(f"{where}: source must be one of {', '.join(SOURCES)}")
+        index, (lo, hi) = SOURCES[r["source"]]
+        if r["sex"] not in ("female", "male") or r["hand"] not in ("right", "left"):
+            raise ValueError(f"{where}: sex must be female|male and hand right|left")
+        try:
+            n = Norm(r["sex"], int(r["age_from"]), int(r["age_to"]), r["hand"],
+                     float(r["mean"]), float(r["sd"]), index)  # fmt: skip
+        except (TypeError, ValueError):
+            raise ValueError(f"{where}: ages must be whole years, mean and sd numbers") from None
+        if not lo <= n.age_from <= n.age_to <= hi:
+            raise ValueError(f"{where}: ages {n.age_from}–{n.age_to} outside {lo}–{hi}")
+        if not (n.mean > 0 and n.sd > 0):
+            raise ValueError(f"{where}: mean and sd must be positive")
+        for other_line, o in rows:
+            same = (o.source, o.sex, o.hand) == (n.source, n.sex, n.hand)
+            if same and o.age_from <= n.age_to and n.age_from <= o.age_to:
+                raise ValueError(f"{where}: overlaps the ages of {other_line}")
+        rows.append((f"line {line}", n))
+    if not rows:
+        raise ValueError("norms CSV: no rows")
+    return tuple(n for _, n in rows)
 
 
-def lookup(sex: str | None, age: int | None, hand: str) -> Norm | None:
-    """The published row for a sex, age (years) and hand, or None."""
-    for n in TABLES:
-        if n.sex == sex and n.hand == hand and age is not None and n.age_from <= age <= n.age_to:
+_cache: dict[Path, tuple[float, tuple[Norm, ...]]] = {}
+
+
+def loaded_table(var_dir: Path) -> tuple[Norm, ...]:
+    """The clinic's loaded norms (``<var_dir>/norms.csv``), or () when none are loaded.
+
+    Re-read when the file changes (``bbt norms import`` while the app runs)."""
+    path = var_dir / TABLE_FILE
+    try:
+        mtime = path.stat().st_mtime
+    except FileNotFoundError:
+        return ()
+    hit = _cache.get(path)
+    if hit is None or hit[0] != mtime:
+        try:
+            hit = (mtime, read_table(path.read_text(encoding="utf-8-sig")))
+        except ValueError as exc:  # edited by hand since the import: compare with nothing
+            log.error("%s ignored: %s", path, exc)
+            hit = (mtime, ())
+        _cache[path] = hit
+    return hit[1]
+
+
+def lookup(table: tuple[Norm, ...], sex: str, age: int, hand: str) -> Norm | None:
+    """The row of ``table`` for a sex, age (years) and hand, or None."""
+    for n in table:
+        if n.sex == sex and n.hand == hand and n.age_from <= age <= n.age_to:
             return n
     return None
 
@@ -50,24 +123,34 @@ def age_at(birth_year: int | None, day: dt.date) -> int | None:
 
 
 def norms_line(
-    *, sex: str | None, birth_year: int | None, day: dt.date | None, hand: str, blocks: int
+    *,
+    sex: str | None,
+    birth_year: int | None,
+    day: dt.date | None,
+    hand: str,
+    blocks: int,
+    table: tuple[Norm, ...] = (),
 ) -> str:
-    """What the report says about one block count against the norms."""
+    """What the report says about one block count against the norms in ``table``."""
     missing = [w for w, v in (("birth year", birth_year), ("sex", sex)) if not v]
     if missing:
         return f"Not compared with norms: the patient's {' and '.join(missing)} is not recorded."
     if sex not in ("female", "male"):
         return "Not compared with norms: the published norms are given for females and males."
     age = age_at(birth_year, day or dt.date.today())
-    if age is not None and not 6 <= age <= 94:
+    if age is None or not 6 <= age <= 94:
         return f"Not compared with norms: they cover ages 6 to 94 (patient {age})."
-    if not TABLES:
-        return "Norms not available in this version."
-    n = lookup(sex, age, hand)
+    if not table:
+        return (
+            "Norms not loaded: no values ship with this version. An admin loads the published "
+            "tables from the clinic's copy of the articles (bbt norms import, see README)."
+        )
+    n = lookup(table, sex, age, hand)
     if n is None:
-        return "No published norm for this age, sex and hand."
-    z = (blocks - n.mean) / n.sd if n.sd else float("nan")
+        return f"No loaded norm for a {sex} aged {age}, {hand} hand."
+    z = (blocks - n.mean) / n.sd
+    first_author = CITATIONS[n.source].split(",")[0].split()[0]
     return (
         f"{blocks} blocks vs norm {n.mean:.1f} ± {n.sd:.1f} ({sex}, {n.age_from}–{n.age_to}, "
-        f"{hand} hand): {z:+.1f} SD."
+        f"{hand} hand; {first_author} et al. 1985 [{n.source + 1}]): {z:+.1f} SD."
     )

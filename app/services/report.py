@@ -17,6 +17,7 @@ from sqlalchemy.orm import Session, selectinload
 
 from app import figures, norms, report_figures, score_meaning, storage
 from app.angle_labels import ARM, FINGERS, LABELS, meaning
+from app.config import get_settings
 from app.models import Patient, Recording, ReferenceSet, Score, Status, Visit
 from app.score_meaning import HealthyRange
 from app.services import artifact_cache as cache
@@ -132,6 +133,7 @@ def _rows(
     rows: list[RecRow] = []
     previous: dict[str, float] = {}
     root = storage.media_root()
+    table = norms.loaded_table(get_settings().var_dir)
     for k, v in enumerate(visits):
         for rec in v.recordings:
             row = RecRow(v, rec, k % len(report_figures.VISIT_COLOURS))
@@ -150,6 +152,7 @@ def _rows(
                     day=v.date,
                     hand=rec.hand,
                     blocks=rec.block_count,
+                    table=table,
                 )
             _load_angles(row)
             rows.append(row)

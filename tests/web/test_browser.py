@@ -136,7 +136,7 @@ def test_therapist_reads_a_three_visit_report(
     assert len(headers) == 4  # the angle, then one column per visit
     assert page.locator("#angle-table tbody tr").count() == 18
     assert "index finger PIP flexion" in page.inner_text("#angle-table")
-    assert "Norms not available in this version." in page.inner_text("#norms")
+    assert "Norms not loaded" in page.inner_text("#norms")
     assert "Mathiowetz" in page.inner_text("#norms-citations")
     cmp_text = page.inner_text("#compare-table")
     assert "FMA-UE" in cmp_text and "Score, MI" in cmp_text and "Blocks in 60 s, MI" in cmp_text

@@ -12,6 +12,7 @@ import pytest
 
 from app import exports, norms, score_meaning
 from app.angle_labels import LABELS
+from app.config import get_settings
 from worker.pipeline.kinematics import ANGLE_NAMES
 
 from .report_seed import seed_patient
@@ -52,9 +53,7 @@ def test_sentence_places_the_score() -> None:
 def test_norms_say_what_is_missing_and_never_invent_values() -> None:
     line = norms.norms_line(sex=None, birth_year=None, day=None, hand="right", blocks=40)
     assert "birth year and sex is not recorded" in line
-    line = norms.norms_line(sex="female", birth_year=1960, day=None, hand="right", blocks=40)
-    assert line == "Norms not available in this version."  # no transcribed table yet
-    assert norms.TABLES == () and all("1985" in c for c in norms.CITATIONS)
+    assert all("1985" in c for c in norms.CITATIONS)  # the table itself: test_norms.py
 
 
 def test_mot_header_and_rows() -> None:
@@ -154,12 +153,26 @@ def test_three_visit_report(
     for name in ANGLE_NAMES:  # all 18 angles in words, per visit
         assert LABELS[name] in html
     assert html.count('<span class="swatch vc') == 6  # one column per visit and side
-    assert "Norms not available in this version." in html and "Mathiowetz" in html
+    assert "Norms not loaded" in html and "Mathiowetz" in html
     assert "Compare two visits" in html and 'id="compare-table"' in html
     assert "within noise" in html  # trunk differences are below its 50° noise
     assert 'id="umap-plot"' in html and "unitless" in html
     assert "FMA-UE" in html and ">35<" in html  # the second visit's FMA-UE
     assert "D / B" in html and "leave-subject-out" in html
+
+    # a clinic's loaded table (SYNTHETIC rows, not the articles' values) is compared with
+    table = get_settings().var_dir / norms.TABLE_FILE
+    table.write_text("source,sex,age_from,age_to,hand,mean,sd\n" + "".join(
+        f"adult,female,{a},{a + 4},{h},50,5\n" for a in range(20, 95, 5) for h in ("right", "left")
+    ))  # fmt: skip
+    try:
+        html = client.get(f"/patients/{p.id}/report").text
+        lines = re.findall(r'class="norms-line">([^<]*)<', html)
+        assert lines and all(
+            re.match(r"\d+ blocks vs norm 50.0 ± 5.0 \(female, ", x) for x in lines
+        )
+    finally:
+        table.unlink()
     listing = client.get("/patients").text  # the list carries the latest score and its trend
     row = listing[listing.index(p.code) :]
     latest = re.search(r'class="latest-score">(\d\.\d\d) <small class="muted">MI, ([\d-]+)', row)
