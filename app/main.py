@@ -13,7 +13,17 @@ from app.config import Settings, get_settings
 from app.deps import LoginRequiredError, PasswordChangeRequiredError
 from app.guards import RequestGuardMiddleware
 from app.headers import SecurityHeadersMiddleware
-from app.routes import admin, auth, calibration, health, patients, people, recordings, reports
+from app.routes import (
+    admin,
+    auth,
+    calibration,
+    health,
+    norms,
+    patients,
+    people,
+    recordings,
+    reports,
+)
 from app.routes import capture as capture_routes
 from app.security import HasherBusyError, restrict_file_modes, signing_key
 from app.templating import STATIC_DIR, render
@@ -56,7 +66,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(SecurityHeadersMiddleware, hsts=s.secure_cookies)
     app.add_middleware(ServerTimingMiddleware)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
-    for module in (health, auth, patients, recordings, calibration, people, reports, admin):
+    for module in (health, auth, patients, recordings, calibration, people, reports, admin, norms):
         app.include_router(module.router)
     app.include_router(capture_routes.router)
 

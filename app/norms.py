@@ -109,6 +109,27 @@ def loaded_table(var_dir: Path) -> tuple[Norm, ...]:
     return hit[1]
 
 
+def store(var_dir: Path, text: str) -> tuple[Norm, ...]:
+    """Check ``text`` (``read_table``; ValueError when wrong, nothing stored) and make it the
+    clinic's table, atomically: a report never reads half a file."""
+    table = read_table(text)
+    var_dir.mkdir(parents=True, exist_ok=True)
+    tmp = var_dir / f"{TABLE_FILE}.tmp"
+    tmp.write_text(text.lstrip("\ufeff"), encoding="utf-8")
+    tmp.replace(var_dir / TABLE_FILE)
+    return table
+
+
+def as_csv(table: tuple[Norm, ...]) -> str:
+    """``table`` in the import format."""
+    names = {i: name for name, (i, _) in SOURCES.items()}
+    rows = [",".join(COLUMNS)] + [
+        f"{names[n.source]},{n.sex},{n.age_from},{n.age_to},{n.hand},{n.mean:g},{n.sd:g}"
+        for n in table
+    ]
+    return "\n".join(rows) + "\n"
+
+
 def lookup(table: tuple[Norm, ...], sex: str, age: int, hand: str) -> Norm | None:
     """The row of ``table`` for a sex, age (years) and hand, or None."""
     for n in table:

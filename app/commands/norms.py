@@ -1,14 +1,13 @@
 """``bbt norms import FILE.csv`` / ``bbt norms show``: the clinic's published BBT norms.
 
 No norm values ship with the code; an admin transcribes them from the clinic's copy of the
-cited articles (``app.norms``, which says the CSV's columns) and loads them here. The report
-compares block counts with them from then on.
+cited articles (``app.norms``, which says the CSV's columns) and loads them here or on the
+Admin → Norms page. The report compares block counts with them from then on.
 """
 
 from __future__ import annotations
 
 import argparse
-import shutil
 from pathlib import Path
 
 
@@ -25,14 +24,9 @@ def run_import(args: argparse.Namespace) -> int:
     from app import norms
     from app.config import get_settings
 
-    table = norms.read_table(args.file.read_text(encoding="utf-8-sig"))  # ValueError: exit 2
-    settings = get_settings()
-    settings.ensure_dirs()
-    target = settings.var_dir / norms.TABLE_FILE
-    tmp = target.with_suffix(".tmp")
-    shutil.copyfile(args.file, tmp)
-    tmp.replace(target)  # atomic: a report never reads half a file
-    print(f"loaded {len(table)} norm rows into {target}")
+    var_dir = get_settings().var_dir
+    table = norms.store(var_dir, args.file.read_text(encoding="utf-8-sig"))  # ValueError: 2
+    print(f"loaded {len(table)} norm rows into {var_dir / norms.TABLE_FILE}")
     for i, c in enumerate(norms.CITATIONS):
         print(f"  [{i + 1}] {sum(n.source == i for n in table)} rows: {c}")
     return 0
@@ -46,8 +40,5 @@ def run_show(args: argparse.Namespace) -> int:
     if not table:
         print("no norms loaded (bbt norms import FILE.csv)")
         return 1
-    print(",".join(norms.COLUMNS))
-    names = {i: name for name, (i, _) in norms.SOURCES.items()}
-    for n in table:
-        print(f"{names[n.source]},{n.sex},{n.age_from},{n.age_to},{n.hand},{n.mean:g},{n.sd:g}")
+    print(norms.as_csv(table), end="")
     return 0

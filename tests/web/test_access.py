@@ -20,6 +20,7 @@ from app.routes import (
     calibration,
     capture,
     health,
+    norms,
     patients,
     people,
     recordings,
@@ -111,6 +112,9 @@ MATRIX = [
          data={"role": "admin"}),
     Case("POST", "/admin/users/{user_id}/password", ADMIN, 200, "One-time password"),
     Case("GET", "/admin/audit", ADMIN, 200, "Audit log"),
+    Case("GET", "/admin/norms", ADMIN, 200, "No norms loaded"),
+    Case("POST", "/admin/norms", ADMIN, 400, "Nothing saved: norms CSV: missing column",
+         data={"table": "not,a,table"}),
     Case("GET", "/admin/healthy", ADMIN, 200, "{subject_code}"),
     Case("POST", "/admin/healthy", ADMIN, 303, r"/admin/healthy/\d+", data={"code": "HS-NEW"}),
     Case("GET", "/admin/healthy/{subject_id}", ADMIN, 200, "Healthy subject {subject_code}"),
@@ -143,8 +147,8 @@ ROLES = ("anonymous", "therapist", "admin")
 
 def test_every_route_is_in_the_matrix() -> None:
     declared = set()
-    for module in (admin, auth, calibration, capture, health, patients, people, recordings,
-                   reports):  # fmt: skip
+    for module in (admin, auth, calibration, capture, health, norms, patients, people,
+                   recordings, reports):  # fmt: skip
         for route in module.router.routes:
             for method in getattr(route, "methods", set()) - {"HEAD"}:
                 declared.add((method, route.path))  # type: ignore[attr-defined]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import datetime as dt
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -76,3 +77,26 @@ def test_cli_import_then_show(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         assert capsys.readouterr().out.splitlines()[1] == "adult,female,20,24,right,50,5"
     finally:
         reset_settings()
+
+
+def test_admin_pastes_a_table(auth: Any, client: Any) -> None:
+    """Admin → Norms: a wrong table changes nothing and names the line; a right one is saved,
+    shown back and audited."""
+    from app.config import get_settings
+
+    token = auth.login("admin")
+    var_dir = get_settings().var_dir
+    wrong = SYNTHETIC + "adult,female,22,30,right,49,5\n"
+    r = client.post("/admin/norms", data={"table": wrong, "csrf_token": token})
+    assert r.status_code == 400 and "line 5: overlaps the ages of line 2" in r.text
+    assert norms.loaded_table(var_dir) == () and "adult,female,22,30" in r.text  # kept to fix
+    try:
+        r = client.post("/admin/norms", data={"table": SYNTHETIC, "csrf_token": token})
+        assert r.status_code == 303 and r.headers["location"] == "/admin/norms"
+        page = client.get("/admin/norms").text
+        assert "Saved 3 norm rows" in page and "3 rows loaded." in page
+        assert norms.loaded_table(var_dir) == norms.read_table(SYNTHETIC)
+        assert "6-19,male,6,7,left,30,6" in page
+        assert "<td>norms</td>" in client.get("/admin/audit").text
+    finally:
+        (var_dir / norms.TABLE_FILE).unlink(missing_ok=True)
