@@ -69,3 +69,17 @@ def test_recalibrate_fixes_the_trunk_and_only_the_trunk(tmp_path: Path) -> None:
     assert not any("Uncalibrated" in w for w in summary["warnings"])
     assert any(w.startswith("Synthetic recording") for w in summary["warnings"])
     assert summary["synthetic"] is True  # everything else is kept
+
+
+def test_overlays_spread_over_the_tracked_frames() -> None:
+    from worker.pipeline.render import spread_choice
+
+    candidates = list(range(7, 172, 14))  # 12 preview frames over a 172-frame recording
+    valid = np.zeros(172, bool)
+    valid[49:] = True  # tracking starts late
+    assert spread_choice(candidates, valid, 4) == [49, 91, 119, 161]  # not 49, 63, 77, 91
+    assert spread_choice(candidates, np.zeros(172, bool), 2) == [7, 161]
+    few = np.zeros(172, bool)
+    few[[21, 105]] = True
+    assert spread_choice(candidates, few, 4) == [7, 21, 105, 161]  # untracked fill the rest
+    assert spread_choice([], valid, 4) == [] and spread_choice(candidates, valid, 0) == []

@@ -70,6 +70,20 @@ def save_overlays(
     return [name for name, _ in write_overlays(folder, previews, pose, valid, count, faces_params)]
 
 
+def spread_choice(candidates: Sequence[int], valid: np.ndarray, count: int) -> list[int]:
+    """Up to ``count`` of the sorted frame indices ``candidates``, tracked frames first, each
+    group evenly spread over its span (not its first frames: a recording whose tracking starts
+    late would show only its start); returned sorted."""
+    tracked = [i for i in candidates if valid[i]]
+    rest = [i for i in candidates if not valid[i]]
+    chosen: list[int] = []
+    for group in (tracked, rest):
+        k = min(count - len(chosen), len(group))
+        if k > 0:
+            chosen += [group[j] for j in np.linspace(0, len(group) - 1, k).round().astype(int)]
+    return sorted(chosen)
+
+
 def write_overlays(
     folder: Path,
     previews: list[tuple[int, np.ndarray]],
@@ -95,9 +109,8 @@ def write_overlays(
     folder.mkdir(parents=True, exist_ok=True)
     params = faces_params or faces.FaceBlurParams()
     by_index = {i: rgb for i, rgb in previews if i < len(pose)}
-    ranked = sorted(by_index, key=lambda i: (not valid[i], i))[:count]
     written: list[tuple[str, int]] = []
-    for i in sorted(ranked):
+    for i in spread_choice(sorted(by_index), valid, count):
         rgb = by_index[i]
         s = rgb.shape[1] / pose.image_size[0]
         heads = [faces.head_box(pose.body_image[i], s)]
