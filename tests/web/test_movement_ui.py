@@ -57,6 +57,18 @@ def test_movement_card_counts_links_and_flags(
     assert f'href="/recordings/{rec.id}/overlays/frame_00176.png"' in html
     assert "<script>" not in html.split('id="movement"')[1].split("</section>")[0]
     assert html.count("<tr><td>") >= len(movement["cycles"])
+    assert movement["partition"] == "midline" and 'id="mv-count-midline"' in html  # no box
+
+
+def test_a_count_checked_against_the_box_has_no_midline_note(
+    auth: Any, client: Any, db: Any, factory: Any
+) -> None:
+    rec, movement = _done_recording(db, factory, block_count=None)
+    path = get_settings().media_root / rec.artifact_dir / "movement.json"
+    path.write_text(json.dumps(movement | {"partition": "box"}))
+    auth.login()
+    html = client.get(f"/recordings/{rec.id}").text
+    assert 'id="mv-transports"' in html and 'id="mv-count-midline"' not in html
 
 
 def test_close_counts_are_not_flagged(auth: Any, client: Any, db: Any, factory: Any) -> None:
