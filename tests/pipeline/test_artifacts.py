@@ -83,3 +83,16 @@ def test_overlays_spread_over_the_tracked_frames() -> None:
     few[[21, 105]] = True
     assert spread_choice(candidates, few, 4) == [7, 21, 105, 161]  # untracked fill the rest
     assert spread_choice([], valid, 4) == [] and spread_choice(candidates, valid, 0) == []
+
+
+def test_a_slow_frame_rate_is_said() -> None:
+    from worker.pipeline.analysis import frame_rate_warning
+    from worker.pipeline.video import VideoParams
+
+    slow = MediaInfo("mp4", "mpeg4", 260, 238, 10.0, 5.8, 0, 1)
+    line = frame_rate_warning(slow, VideoParams())
+    assert line is not None and "has 10 frames per second, fewer than the 22" in line
+    assert "about 2.2 times" in line
+    for fps in (20.0, 25.0, 30.0, 60.0, 0.0):  # at or near the timeline, or unknown: nothing
+        assert frame_rate_warning(MediaInfo("mp4", "h264", 1920, 1080, fps, 5.8, 0, 1),
+                                  VideoParams()) is None  # fmt: skip

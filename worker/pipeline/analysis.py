@@ -277,7 +277,9 @@ def analyze(
         angles=angles,
         calibration=calibration,
         previews=sorted(previews, key=lambda p: p[0]),
-        warnings=damage + collect_warnings(pose, angles, calibration, found),
+        warnings=damage
+        + collect_warnings(pose, angles, calibration, found)
+        + [w for w in (frame_rate_warning(info, params.video),) if w],
         backend_version=version,
         decoding=decoding,
         people=found,
@@ -312,6 +314,19 @@ def calibration_warning(angles: Angles, calibration: Calibration) -> str | None:
             "check the box outline or calibrate by hand."
         )
     return None
+
+
+def frame_rate_warning(info: video.MediaInfo, video_params: video.VideoParams) -> str | None:
+    """A warning when the recording has fewer frames per second than the analysis timeline
+    (``VideoParams.fps``): decoding repeats frames to fill it, so speeds, cycle timing and
+    smoothness rest on fewer real samples than the timeline shows."""
+    if not 0 < info.fps < 0.9 * video_params.fps:
+        return None
+    return (
+        f"The video has {info.fps:.0f} frames per second, fewer than the {video_params.fps:.0f} "
+        f"the analysis uses: each frame counts about {video_params.fps / info.fps:.1f} times, so "
+        "speeds, cycle times and smoothness are less exact. Record at 30 frames per second."
+    )
 
 
 def collect_warnings(
