@@ -26,6 +26,8 @@ from app.services.results import active_reference, healthy_range, umap_figure
 from worker.pipeline.artifacts import ANGLES_CSV
 from worker.pipeline.kinematics import ANGLE_NAMES
 
+TRUNK = ANGLE_NAMES.index("trunk")
+
 REPORT_UMAP_POINTS = 300  # per recording: a report overlays many recordings
 
 
@@ -50,6 +52,7 @@ class RecRow:
         return None if self.quantiles is None else self.quantiles[2]
 
     noise: dict[str, float] = field(default_factory=dict)  # angle -> degrees (summary.json)
+    trunk_unknown: bool = False  # uncalibrated: the trunk angle is left out (``_load_angles``)
 
     @property
     def side(self) -> str:
@@ -123,6 +126,13 @@ def _load_angles(row: RecRow) -> None:
         return
     row.quantiles = recording_quantiles(row.folder)
     summary = cache.summary(row.folder) or {}
+    cal = summary.get("calibration") or {}
+    if row.quantiles is not None and not cal.get("applied", cal.get("calibrated", False)):
+        # Uncalibrated: the trunk angle is measured from the camera's axes, not gravity's
+        # vertical, so it is no "trunk flexion from vertical": shown as not known.
+        row.quantiles = row.quantiles.copy()  # the cached array is shared
+        row.quantiles[:, TRUNK] = np.nan
+        row.trunk_unknown = True
     noise = (summary.get("filtering") or {}).get("noise_deg") or {}
     row.noise = {k: float(v) for k, v in noise.items() if isinstance(v, int | float)}
 

@@ -200,3 +200,31 @@ def test_compare_page_and_exports(
     assert "attachment" in mot.headers["content-disposition"]
     page = client.get(f"/recordings/{rec.id}").text
     assert f"/recordings/{rec.id}/angles.mot" in page
+
+
+def test_an_uncalibrated_trunk_is_not_known(
+    auth: Any, client: Any, db: Any, tmp_path: Path
+) -> None:
+    """A recording analysed uncalibrated has no trunk "flexion from vertical": its trunk cell
+    and box are left out and the page says why; its other angles and the calibrated visits'
+    trunk stay."""
+    import json
+
+    from app.models import Recording, Visit
+
+    auth.login()
+    p = seed_patient(db, tmp_path, severities=(0.0, 0.5))
+    first = db.query(Recording).join(Visit).filter(Visit.patient_id == p.id).order_by(Visit.date)
+    rec = first.first()
+    path = get_settings().media_root / rec.artifact_dir / "summary.json"
+    summary = json.loads(path.read_text())
+    summary["calibration"] |= {"pitch_deg": None, "calibrated": False, "applied": False}
+    path.write_text(json.dumps(summary))
+    html = client.get(f"/patients/{p.id}/report").text
+    rows = re.findall(r'<tr><th scope="row">([^<]*)<br>.*?</th>(.*?)</tr>', html, re.S)
+    cells = {label: re.findall(r"<td>([^<]*)</td>", tds) for label, tds in rows}
+    trunk, elbow = cells[LABELS["trunk"]], cells[LABELS["elbow"]]
+    assert trunk[0] == "—" and re.fullmatch(r"-?\d+\.\d", trunk[1])  # visit 2 is calibrated
+    assert all(re.fullmatch(r"-?\d+\.\d", c) for c in elbow)
+    note = _text(html, "trunk-unknown")
+    assert "Trunk angle not known for " in note and "that recording is uncalibrated" in note
