@@ -43,13 +43,20 @@ def _layout(title: str, height: int, **extra: Any) -> dict[str, Any]:
     return {"title": {"text": title}, "height": height, **extra, "margin": {"t": 40}}
 
 
-def angle_series(times_s: np.ndarray, values: np.ndarray, valid: np.ndarray) -> Figure:
+UNCALIBRATED_TRUNK = "trunk lean from the camera axis (uncalibrated, not from gravity)"
+
+
+def angle_series(
+    times_s: np.ndarray, values: np.ndarray, valid: np.ndarray, calibrated: bool = True
+) -> Figure:
     """All 18 angles over time; invalid frames are gaps. The arm angles and two finger angles
     are shown, the other finger angles one click away in the legend.
 
     Args:
         times_s: (T,) seconds; values: (T, 18) degrees in ANGLE_NAMES order; valid: (T,) bool.
+        calibrated: False names the trunk angle for what it then is (``UNCALIBRATED_TRUNK``).
     """
+    labels = dict(LABELS, **({} if calibrated else {"trunk": UNCALIBRATED_TRUNK}))
     step = thin(len(times_s), SERIES_POINTS)
     traces = []
     for name in (*SERIES_ANGLES, *(n for n in ANGLE_NAMES if n not in SERIES_ANGLES)):
@@ -57,7 +64,7 @@ def angle_series(times_s: np.ndarray, values: np.ndarray, valid: np.ndarray) -> 
         trace = {
             "type": "scattergl",
             "mode": "lines",
-            "name": LABELS[name],
+            "name": labels[name],
             "x": to_list(times_s[step]),
             "y": to_list(y),
         }
@@ -72,7 +79,7 @@ def angle_series(times_s: np.ndarray, values: np.ndarray, valid: np.ndarray) -> 
     )
     alt = (
         f"18 angles over {float(times_s[-1]) if len(times_s) else 0:.0f} s; shown: "
-        f"{', '.join(LABELS[n] for n in SERIES_ANGLES)}; the full table is in angles.csv."
+        f"{', '.join(labels[n] for n in SERIES_ANGLES)}; the full table is in angles.csv."
     )
     return {"data": traces, "layout": layout, "alt": alt}
 

@@ -131,7 +131,11 @@ def recording_context(
             score.reference_set, [(f"recording #{recording.id}", recording.side or "", coords)]
         )
     table = cache.angle_table(folder) if summary else None
-    angles_fig = figures.angle_series(table.times_s, table.values, table.valid) if table else None
+    cal_block = (summary or {}).get("calibration") or {}
+    applied = bool(cal_block.get("applied", cal_block.get("calibrated", False)))
+    angles_fig = (
+        figures.angle_series(table.times_s, table.values, table.valid, applied) if table else None
+    )
     return {
         "rec": recording,
         "previous_result": previous,

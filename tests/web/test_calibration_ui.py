@@ -18,7 +18,9 @@ import numpy as np
 import pytest
 
 from app import storage
+from app.angle_labels import LABELS
 from app.config import get_settings
+from app.figures import UNCALIBRATED_TRUNK
 from app.models import AuditEvent, CameraSetup, Recording, Score
 from app.services import analyses
 from tests.conftest import csrf
@@ -152,6 +154,7 @@ def test_saved_setup_applied_to_an_untrusted_recording(
     token = auth.login()
     html = client.get(f"/recordings/{analysed.rec.id}").text
     assert 'id="apply-setup-form"' in html and "Room 2" in html
+    assert UNCALIBRATED_TRUNK in html  # the angle plot names the trunk for what it is
     r = client.post(f"/recordings/{analysed.rec.id}/calibration/setup",
                     data={"csrf_token": token, "setup_id": str(row.id)})  # fmt: skip
     assert r.status_code == 303
@@ -162,6 +165,7 @@ def test_saved_setup_applied_to_an_untrusted_recording(
     assert not np.allclose(_angles(analysed.folder)["trunk_deg"], before, equal_nan=True)
     html = client.get(f"/recordings/{analysed.rec.id}").text
     assert 'id="calibration-banner"' not in html and 'id="calibration-fixes"' not in html
+    assert UNCALIBRATED_TRUNK not in html and LABELS["trunk"] in html
 
 
 def test_uncalibrated_recording_asks_for_manual(
