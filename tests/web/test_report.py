@@ -203,23 +203,26 @@ def test_compare_page_and_exports(
 
 
 def test_an_uncalibrated_trunk_is_not_known(
-    auth: Any, client: Any, db: Any, tmp_path: Path
+    auth: Any, client: Any, db: Any, active_reference: Any, tmp_path: Path
 ) -> None:
     """A recording analysed uncalibrated has no trunk "flexion from vertical": its trunk cell
     and box are left out and the page says why; its other angles and the calibrated visits'
-    trunk stay."""
+    trunk stay. Its score is marked doubtful on the report and on its recording page."""
     import json
 
     from app.models import Recording, Visit
 
     auth.login()
     p = seed_patient(db, tmp_path, severities=(0.0, 0.5))
-    first = db.query(Recording).join(Visit).filter(Visit.patient_id == p.id).order_by(Visit.date)
-    rec = first.first()
+    recs = db.query(Recording).join(Visit).filter(Visit.patient_id == p.id).order_by(Visit.date)
+    rec, calibrated = recs.all()
     path = get_settings().media_root / rec.artifact_dir / "summary.json"
     summary = json.loads(path.read_text())
     summary["calibration"] |= {"pitch_deg": None, "calibrated": False, "applied": False}
     path.write_text(json.dumps(summary))
+    rec.calibration.pitch_deg = None
+    rec.calibration.details = {"trusted": False, "applied": False, "reason": "Not applied."}
+    db.commit()
     html = client.get(f"/patients/{p.id}/report").text
     rows = re.findall(r'<tr><th scope="row">([^<]*)<br>.*?</th>(.*?)</tr>', html, re.S)
     cells = {label: re.findall(r"<td>([^<]*)</td>", tds) for label, tds in rows}
@@ -228,3 +231,9 @@ def test_an_uncalibrated_trunk_is_not_known(
     assert all(re.fullmatch(r"-?\d+\.\d", c) for c in elbow)
     note = _text(html, "trunk-unknown")
     assert "Trunk angle not known for " in note and "that recording is uncalibrated" in note
+    series = _text(html, "score-series")
+    assert re.search(r"MI: \d\.\d\d\*", series) and series.count("*") == 1  # the first only
+    assert "Doubtful: that recording is uncalibrated" in _text(html, "score-series-uncalibrated")
+    page = client.get(f"/recordings/{rec.id}").text
+    assert 'id="score-value"' in page and 'id="score-uncalibrated"' in page
+    assert 'id="score-uncalibrated"' not in client.get(f"/recordings/{calibrated.id}").text
