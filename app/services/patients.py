@@ -8,7 +8,15 @@ from dataclasses import dataclass
 from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session
 
-from app.models import Patient, Recording, ReferenceSet, RefStatus, Score, Visit
+from app.models import (
+    Patient,
+    Recording,
+    RecordingCalibration,
+    ReferenceSet,
+    RefStatus,
+    Score,
+    Visit,
+)
 from app.schemas import FormError, PatientForm, VisitForm
 
 __all__ = [
@@ -80,6 +88,7 @@ class Trend:
     score: float
     date: dt.date
     delta: float | None  # None: only one scored visit
+    uncalibrated: bool = False  # no calibration applied: the score is doubtful
 
 
 def latest_scores(session: Session, *, patient_ids: list[int]) -> dict[int, Trend]:
@@ -88,9 +97,17 @@ def latest_scores(session: Session, *, patient_ids: list[int]) -> dict[int, Tren
     if not patient_ids:
         return {}
     q = (
-        select(Visit.patient_id, Visit.date, Recording.side, Recording.hand, Score.ratio)
+        select(
+            Visit.patient_id,
+            Visit.date,
+            Recording.side,
+            Recording.hand,
+            Score.ratio,
+            RecordingCalibration.pitch_deg,
+        )
         .join(Recording, Recording.visit_id == Visit.id)
         .join(Score, Score.recording_id == Recording.id)
+        .outerjoin(RecordingCalibration, RecordingCalibration.recording_id == Recording.id)
         .join(ReferenceSet, ReferenceSet.id == Score.reference_set_id)
         .where(
             Visit.patient_id.in_(patient_ids),
@@ -99,17 +116,17 @@ def latest_scores(session: Session, *, patient_ids: list[int]) -> dict[int, Tren
         )
         .order_by(Visit.patient_id, Visit.date, Recording.id)
     )
-    series: dict[tuple[int, str], list[tuple[dt.date, float]]] = {}
-    for pid, day, side, hand, ratio in session.execute(q):
-        if ratio is not None:
-            series.setdefault((pid, side or hand), []).append((day, float(ratio)))
+    series: dict[tuple[int, str], list[tuple[dt.date, float, bool]]] = {}
+    for pid, day, side, hand, ratio, pitch in session.execute(q):
+        if ratio is not None:  # a stored pitch is an applied one (a withheld one is not kept)
+            series.setdefault((pid, side or hand), []).append((day, float(ratio), pitch is None))
     out: dict[int, Trend] = {}
     for (pid, side), pts in sorted(series.items(), key=lambda kv: kv[0][1] != "MI"):
         if pid in out:
             continue  # MI sorts first: the affected side's trend is the one listed
-        day, score = pts[-1]
+        day, score, uncalibrated = pts[-1]
         delta = score - pts[-2][1] if len(pts) > 1 else None
-        out[pid] = Trend(side, score, day, delta)
+        out[pid] = Trend(side, score, day, delta, uncalibrated)
     return out
 
 

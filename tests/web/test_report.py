@@ -237,3 +237,11 @@ def test_an_uncalibrated_trunk_is_not_known(
     page = client.get(f"/recordings/{rec.id}").text
     assert 'id="score-value"' in page and 'id="score-uncalibrated"' in page
     assert 'id="score-uncalibrated"' not in client.get(f"/recordings/{calibrated.id}").text
+    listing = client.get("/patients").text  # the latest visit is calibrated: no mark
+    assert re.search(r'class="latest-score">\d\.\d\d <small', listing)
+    assert 'id="scores-uncalibrated"' not in listing
+    calibrated.calibration.pitch_deg = None  # now the latest one is not
+    db.commit()
+    listing = client.get("/patients").text
+    assert re.search(r'class="latest-score">\d\.\d\d<sup class="doubtful"', listing)
+    assert 'id="scores-uncalibrated"' in listing
