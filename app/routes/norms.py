@@ -3,6 +3,8 @@ by an admin from the clinic's copy of the cited articles (``app.norms``; none sh
 
 from __future__ import annotations
 
+from typing import Any
+
 from fastapi import APIRouter, Request
 from fastapi.responses import RedirectResponse, Response
 
@@ -14,13 +16,17 @@ from app.templating import flash, render
 router = APIRouter(prefix="/admin", dependencies=[CsrfDep])
 
 
+def _page(request: Request, table: tuple[norms.Norm, ...], text: str, status: int = 200) -> Any:
+    return render(request, "admin_norms.html", {
+        "table": table, "csv": text, "columns": norms.COLUMNS, "sources": norms.SOURCES,
+        "citations": norms.CITATIONS,
+    }, status_code=status)  # fmt: skip
+
+
 @router.get("/norms")
 def norms_page(request: Request, settings: SettingsDep, admin: AdminUser) -> Response:
     table = norms.loaded_table(settings.var_dir)
-    return render(request, "admin_norms.html", {
-        "table": table, "csv": norms.as_csv(table) if table else "", "columns": norms.COLUMNS,
-        "sources": norms.SOURCES, "citations": norms.CITATIONS,
-    })  # fmt: skip
+    return _page(request, table, norms.as_csv(table) if table else "")
 
 
 @router.post("/norms")
@@ -33,10 +39,7 @@ def norms_save(
         table = norms.store(settings.var_dir, text)
     except ValueError as exc:
         flash(request, f"Nothing saved: {exc}", "error")
-        return render(request, "admin_norms.html", {
-            "table": norms.loaded_table(settings.var_dir), "csv": text, "columns": norms.COLUMNS,
-            "sources": norms.SOURCES, "citations": norms.CITATIONS,
-        }, status_code=400)  # fmt: skip
+        return _page(request, norms.loaded_table(settings.var_dir), text, 400)  # kept to fix
     audit.record(session, user=admin, action="import", object_type="norms",
                  detail=f"{len(table)} rows")  # fmt: skip
     session.commit()
