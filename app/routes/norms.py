@@ -3,8 +3,6 @@ by an admin from the clinic's copy of the cited articles (``app.norms``; none sh
 
 from __future__ import annotations
 
-from typing import Any
-
 from fastapi import APIRouter, Request
 from fastapi.responses import RedirectResponse, Response
 
@@ -16,7 +14,9 @@ from app.templating import flash, render
 router = APIRouter(prefix="/admin", dependencies=[CsrfDep])
 
 
-def _page(request: Request, table: tuple[norms.Norm, ...], text: str, status: int = 200) -> Any:
+def _page(
+    request: Request, table: tuple[norms.Norm, ...], text: str, status: int = 200
+) -> Response:
     return render(request, "admin_norms.html", {
         "table": table, "csv": text, "columns": norms.COLUMNS, "sources": norms.SOURCES,
         "citations": norms.CITATIONS,
