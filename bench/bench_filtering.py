@@ -12,7 +12,9 @@ Prints tables, raw (``filtering.UNFILTERED``) vs filtered (``FilterParams()`` de
    wrist's median frame-to-frame change (a hand fit alternating frame by frame shows there);
 3. synthetic finger closures (0.2 s), arm cycles (1–2 s) and slow finger ramps with depth noise
    matched to the real resting noise -> range and peak angular velocity vs the known values,
-   also as measures noise cannot inflate, and the filter alone without noise (SYNTHETIC);
+   also as measures noise cannot inflate, and the filter alone without noise (SYNTHETIC; the
+   arm rows show the body's slow gate once kinematics filters the body with
+   ``filtering.filter_body``);
 4. the score: held-out synthetic healthy subjects and impaired variants against references
    built raw and filtered (SYNTHETIC; ``--no-score`` skips this ~3 min part);
 5. time: filtering's share of the analysis time.
@@ -310,7 +312,9 @@ def synthetic_motion(depth_noise_m: float) -> None:
           " changes 2.7° in 5 frames). Right of |, each over the same measure of the known"
           " trajectory: plat. = medians at the known extremes (within 2 %), max minus min (noise"
           " averages out: flattening alone); peak/w = fastest change over w frames, a quarter"
-          " of the movement: closure, half cycle, ramp (less noisy). clean: no noise)")  # fmt: skip
+          " of the movement: closure, half cycle, ramp (less noisy). clean: no noise. The 1 s"
+          " cycle's holds (0.3 s between 0.2 s closures) are shorter than any 2D window that"
+          " could call them slow or still: 6 Hz there; its range counts their noise)")  # fmt: skip
 
 
 def matched_noise() -> float:

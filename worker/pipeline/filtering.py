@@ -15,7 +15,10 @@ filtering is offline and zero-phase, per tracked segment of each keypoint series
    its 3D keypoints get a much lower cutoff (``still_cutoff_hz``), run on that still stretch
    alone so no movement leaks in. The 2D evidence says nothing moved; what remains in 3D is
    depth noise. Before 1, frames where the 3D finger sits in a second depth mode the image does
-   not see are replaced by the dominant mode (``filtering_modes``, ``mode_check``).
+   not see are replaced by the dominant mode (``filtering_modes``, ``mode_check``);
+5. elsewhere, where the 2D finger (or body, ``filter_body``) would lose nothing visible at a
+   lower cutoff, its 3D gets that cutoff (``slow_gate``, ``filtering_slow``): 6 Hz keeps a
+   0.2 s closure's peak speed but passes depth noise all along a slow movement.
 
 Before all that, a finger's first frames after its track (re)starts, while MediaPipe's 2D fit
 still converges, take the finger's first settled shape where it is still once settled
@@ -33,11 +36,15 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import numpy as np
-from scipy.signal import butter, filtfilt
 
 from worker.pipeline import filtering_checks as checks
+from worker.pipeline import filtering_slow as slow_mod
 from worker.pipeline.filtering_checks import FINGER_JOINTS
 from worker.pipeline.filtering_checks import noise_deg as noise_deg  # kinematics' name for it
+from worker.pipeline.filtering_core import hampel as hampel
+from worker.pipeline.filtering_core import interpolate as _interpolate
+from worker.pipeline.filtering_core import lowpass as lowpass
+from worker.pipeline.filtering_core import segments as segments
 from worker.pipeline.filtering_fit import fit_doubts
 from worker.pipeline.filtering_modes import close_holes, reject_modes, runs, still_lowpass
 
@@ -50,8 +57,8 @@ class FilterParams:
         method: "gated-butterworth" or "none" (raw per-frame angles).
         revision: the filter code's (1: before the mode check, bridged holes and the still
             stretches' edge handling; 2: before the track-start check; 3: before the hand-fit
-            check; 4: before the depth check's 2D test), so frames from other code are never
-            compared.
+            check; 4: before the depth check's 2D test; 5: before the slow gate), so frames
+            from other code are never compared.
         cutoff_hz: Butterworth cutoff everywhere (keeps a 0.2 s finger closure's peak speed).
         order: Butterworth order (filtfilt doubles it, zero phase).
         still_cutoff_hz: cutoff on stretches where the 2D finger is static.
@@ -82,10 +89,17 @@ class FilterParams:
         fit_check: frames of a wrong whole-hand fit are doubtful and left out of the filter
             (``filtering_fit.fit_doubts``); fit_window, fit_tol, fit_jump, fit_still: its
             thresholds (frames; palm sizes; palm sizes; palm sizes per frame).
+        slow_gate: step 5 (``filtering_slow``): frame by frame, the lowest of ``cutoff_hz``,
+            ``slow_cutoff_hz``, ``slower_cutoff_hz`` (fingers; ``body_cutoff_hz``,
+            ``body_slower_hz`` for the body; 0 = no such level) at which the 2D keypoints
+            lose at most ``slow_rel`` of their movement over ``slow_window`` frames, or less
+            than ``slow_jitter`` × their jitter (at least ``slow_floor`` palm lengths); and
+            still stretches trimmed where their low-pass bends the 2D by more than that, or
+            than ``still_trim`` × the jitter (fingers).
     """
 
     method: str = "gated-butterworth"
-    revision: int = 5
+    revision: int = 6
     cutoff_hz: float = 6.0
     order: int = 4
     still_cutoff_hz: float = 0.5
@@ -114,6 +128,16 @@ class FilterParams:
     fit_tol: float = 0.15
     fit_jump: float = 0.15
     fit_still: float = 0.1
+    slow_gate: bool = True
+    slow_cutoff_hz: float = 2.0
+    slower_cutoff_hz: float = 1.0
+    slow_window: int = 9
+    slow_rel: float = 0.05
+    slow_jitter: float = 3.0
+    slow_floor: float = 0.005
+    still_trim: float = 20.0
+    body_cutoff_hz: float = 3.0
+    body_slower_hz: float = 1.5
 
     def __post_init__(self) -> None:
         if self.method not in ("gated-butterworth", "none"):
@@ -122,6 +146,8 @@ class FilterParams:
             raise ValueError("hampel_window and still_window must be odd")
         if not (0 < self.still_cutoff_hz <= self.cutoff_hz):
             raise ValueError("need 0 < still_cutoff_hz <= cutoff_hz")
+        if self.slow_window % 2 == 0:
+            raise ValueError("slow_window must be odd")
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -142,6 +168,8 @@ def settings_from(block: Mapping[str, Any]) -> FilterParams:
         old["fit_check"] = False
     if block.get("revision", 1) < 5:
         old["depth_2d"] = False
+    if block.get("revision", 1) < 6:
+        old["slow_gate"] = False
     return FilterParams(**{**old, **{k: v for k, v in block.items() if k in names}})
 
 
@@ -152,74 +180,6 @@ def settings_of(summary: Mapping[str, Any]) -> FilterParams:
     """
     block = summary.get("filtering")
     return UNFILTERED if not block else settings_from(block)
-
-
-def segments(ok: np.ndarray, max_gap: int) -> list[tuple[int, int]]:
-    """[start, stop) runs of ``ok`` frames, gaps of at most ``max_gap`` frames bridged.
-
-    Example: ``segments(np.array([1, 1, 0, 1, 0, 0, 0, 1], bool), 1) == [(0, 4), (7, 8)]``.
-    """
-    idx = np.flatnonzero(ok)
-    if idx.size == 0:
-        return []
-    breaks = np.flatnonzero(np.diff(idx) > max_gap + 1)
-    starts = np.r_[idx[0], idx[breaks + 1]]
-    stops = np.r_[idx[breaks], idx[-1]] + 1
-    return [(int(a), int(b)) for a, b in zip(starts, stops, strict=True)]
-
-
-def hampel(x: np.ndarray, window: int, sigmas: float, dim: int = 3) -> np.ndarray:
-    """Replace outlying rows of ``x`` (T, J·dim) by their window's median points.
-
-    Each point (``dim`` consecutive columns) is judged as a whole: an outlier lies further than
-    ``sigmas`` robust SDs from its window's median point. A row with an outlying point is
-    replaced whole, so a finger's shape is never half replaced (its angles would be garbage).
-    The robust SD is the window's own (1.4826 × median distance to the median point), floored
-    at the series' median of it: a video that repeats frames makes a window's own ~0.
-    NaN rows are ignored and stay NaN.
-    """
-    T = len(x)
-    pts = x.reshape(T, -1, dim)
-    half = window // 2
-    # Mirrored, not repeated: an edge sample repeated fills its own window, never rejected.
-    pad = np.pad(pts, ((half, half), (0, 0), (0, 0)), mode="reflect" if half < T else "edge")
-    win = np.lib.stride_tricks.sliding_window_view(pad, window, axis=0)  # (T, J, dim, window)
-    median = np.median if np.isfinite(x).all() else np.nanmedian  # the first is ~10× faster
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows
-        med = median(win, axis=-1)  # (T, J, dim)
-        spread = np.linalg.norm(win - med[..., None], axis=2)  # (T, J, window)
-        local = 1.4826 * median(spread, axis=-1)  # (T, J)
-        scale = np.maximum(local, np.nanmedian(local, axis=0))
-    bad = np.linalg.norm(pts - med, axis=-1) > sigmas * np.maximum(scale, 1e-12)
-    bad = bad.any(axis=1)
-    out = pts.copy()
-    out[bad] = med[bad]
-    return out.reshape(x.shape)
-
-
-def _interpolate(x: np.ndarray) -> np.ndarray:
-    """Fill NaN rows of ``x`` (T, D) linearly between finite rows (edges held)."""
-    ok = np.isfinite(x).all(axis=1)
-    if ok.all() or not ok.any():
-        return x
-    t = np.arange(len(x))
-    return np.stack([np.interp(t, t[ok], x[ok, d]) for d in range(x.shape[1])], axis=1)
-
-
-def lowpass(x: np.ndarray, fs: float, cutoff_hz: float, order: int) -> np.ndarray:
-    """Zero-phase Butterworth low-pass of ``x`` (T, D) sampled at ``fs`` Hz (no NaN allowed).
-
-    Series too short for the filter's padding come back unchanged.
-    """
-    wn = min(cutoff_hz / (0.5 * fs), 0.99)
-    b, a = butter(order, wn)
-    padlen = 3 * max(len(a), len(b))
-    if len(x) <= padlen:
-        if len(x) <= 2 * order:
-            return x
-        padlen = len(x) - 1
-    return np.asarray(filtfilt(b, a, x, axis=0, padlen=padlen))
 
 
 def still_frames(
@@ -283,13 +243,15 @@ def smooth(
     fs: float,
     params: FilterParams,
     still: np.ndarray | None = None,
+    gates: slow_mod.Gates | None = None,
 ) -> np.ndarray:
     """Filter one keypoint series; frames not ``ok`` come back NaN.
 
     Args:
         x: (T, D) coordinates, metres; ok: (T,) bool, frames measured; fs: frames per second.
         params: the settings; still: (T,) bool, frames where the 2D evidence says the points are
-            static (they get ``still_cutoff_hz``), or None.
+            static (they get ``still_cutoff_hz``), or None; gates: (cutoff Hz, (T,) weight in
+            [0, 1]) pairs, each blending in its lower cutoff in turn (``filtering_slow``).
 
     Returns:
         (T, D) filtered; NaN wherever ``ok`` is False.
@@ -302,6 +264,9 @@ def smooth(
         seg = _interpolate(np.where(ok[a:b, None], x[a:b], np.nan))
         seg = hampel(seg, params.hampel_window, params.hampel_sigmas)
         y = lowpass(seg, fs, params.cutoff_hz, params.order)
+        for hz, weight in gates or []:  # a blend of zero-phase outputs is still zero phase
+            if weight[a:b].any():
+                y = y + weight[a:b, None] * (lowpass(seg, fs, hz, params.order) - y)
         if still is not None:
             for s, e in runs(still[a:b]):
                 if e - s < params.still_window:
@@ -347,6 +312,9 @@ def filter_hand(
         still = close_holes(still_frames(img, joints, params.still_window, params.still_tolerance,
                                          params.still_drift, params.still_drift_px),
                             params.still_bridge)  # fmt: skip
+        gates = None
+        if params.slow_gate:  # before the mode check: it trusts the still stretches
+            still, gates = slow_mod.finger_gates(img, joints, ok, still, fs, params)
         if params.settle_check:
             hold = checks.still_after(settle, still & ok)
         use = ok & ~hold  # settling frames do not enter the filter; they take its settled shape
@@ -363,9 +331,26 @@ def filter_hand(
                 params.mode_ratio,
                 params.still_window,
             )
-        y = checks.hold_back(smooth(flat, use, fs, params, still), hold)
+        y = checks.hold_back(smooth(flat, use, fs, params, still, gates), hold)
         out[:, list(joints)] = y.reshape(len(rel), -1, 3)
     return out
+
+
+def filter_body(
+    body: np.ndarray, image: np.ndarray, ok: np.ndarray, fs: float, params: FilterParams
+) -> np.ndarray:
+    """Filter the body keypoints, body (T, 8, 3) m, image (T, 8, 2) px, ok (T,) bool measured:
+    ``smooth``, at ``body_cutoff_hz`` (then ``body_slower_hz``) where the 2D body loses nothing
+    visible at it (``slow_gate``, ``filtering_slow.body_gates``).
+
+    Returns:
+        (T, 8, 3) filtered; NaN where not ``ok``.
+    """
+    flat = body.reshape(len(body), -1)
+    if not params.slow_gate:
+        return smooth(flat, ok, fs, params).reshape(body.shape)
+    gates = slow_mod.body_gates(image, ok, fs, params)
+    return smooth(flat, ok, fs, params, gates=gates).reshape(body.shape)
 
 
 def depth_doubts(

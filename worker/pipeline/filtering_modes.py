@@ -19,7 +19,9 @@ stretch) and ``still_lowpass`` (their low-pass, not pinned to a noisy first or l
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import butter, filtfilt
+from scipy.signal import filtfilt
+
+from worker.pipeline.filtering_core import butter_ba
 
 # At most this many candidate centres per stretch (every k-th frame), so the cost stays
 # linear in the stretch length.
@@ -53,7 +55,7 @@ def still_lowpass(
     odd mirroring would start the filter at one noisy sample, and at 0.5 Hz it takes seconds to
     forget it.
     """
-    b, a = butter(2, min(cutoff_hz / (0.5 * fs), 0.99))
+    b, a = butter_ba(2, min(cutoff_hz / (0.5 * fs), 0.99))
     n = min(len(x) - 1, 3 * max(len(a), len(b)))
     if n < 1:
         return x

@@ -196,7 +196,7 @@ def _filtered_keypoints(
     body_ok = measured & np.isfinite(body).all(axis=(1, 2))
     hand_ok = measured & np.isfinite(hand).all(axis=(1, 2))
     hand_ok &= pose.hand_score >= params.min_hand_score
-    body_f = filtering.smooth(body.reshape(len(body), -1), body_ok, fs, fp).reshape(body.shape)
+    body_f = filtering.filter_body(body, pose.body_image, body_ok, fs, fp)
     wrist = body_f[:, BODY_INDEX[f"{pose.hand}_wrist"]]
     hand_f = filtering.filter_hand(hand, pose.hand_image, hand_ok, fs, fp) + wrist[:, None]
     return body_f, hand_f
