@@ -47,6 +47,9 @@ def test_each_angle_shows_its_noise_and_the_backend_once(
         assert cell and cell.group(1) == f"{noise[name]:.1f}"
     assert "index PIP" in card and "thumb IP" in card
     assert "gated-butterworth" in card
+    assert summary["filtering"]["slow_gate"] is True
+    assert "moving slowly, it was smoothed more than in a quick movement" in card
+    assert "fingers keeping changes up to 2.0 or 1.0 times a second, the arm 3.0 or 1.5" in card
 
 
 def test_an_old_unfiltered_analysis_says_so(auth: Any, client: Any, db: Any, factory: Any) -> None:
