@@ -92,9 +92,19 @@ def healthy_range(ref: ReferenceSet | None) -> HealthyRange | None:
     return _range_of(str(p), mtime)
 
 
-def _healthy_words(warning: str) -> str:
-    """A pipeline warning worded for a healthy subject's recording (it says "patient")."""
-    return warning.replace("The patient's", "The subject's").replace("patient's", "subject's")
+# pose.follow.PEOPLE_CHECK's words (not imported: it pulls the decoder into the web process)
+PEOPLE_CHECK = "Check the choice on the recording page."
+
+
+def _page_words(warning: str, healthy: bool) -> str:
+    """A pipeline warning worded for the recording page: the people check points at the card
+    below, and a healthy subject's recording does not say "patient"."""
+    warning = warning.replace(PEOPLE_CHECK, "Check the choice under “People in view” below.")
+    if healthy:
+        warning = warning.replace("The patient's", "The subject's").replace(
+            "patient's", "subject's"
+        )
+    return warning
 
 
 def score_words(score: Score | None) -> dict[str, Any]:
@@ -120,8 +130,12 @@ def recording_context(
     rerun = recording.status not in (Status.done.value, Status.failed.value)
     previous = rerun and folder is not None and (folder / SUMMARY_JSON).is_file()
     summary = cache.summary(folder) if done or previous else None
-    if summary and recording.healthy_subject_id is not None:  # a healthy subject, no patient
-        summary = {**summary, "warnings": [_healthy_words(w) for w in summary.get("warnings", [])]}
+    if summary:  # worded for this page (the CLI prints the same warnings)
+        healthy = recording.healthy_subject_id is not None  # a healthy subject, no patient
+        summary = {
+            **summary,
+            "warnings": [_page_words(w, healthy) for w in summary.get("warnings", [])],
+        }
     score = latest_score(recording)
     overlays = spread([Path(o).name for o in (summary or {}).get("overlays", [])], OVERLAYS_SHOWN)
     umap_fig = None

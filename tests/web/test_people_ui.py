@@ -73,3 +73,15 @@ def test_choosing_the_other_person_reruns_for_her(
     folder = media_path(rec.artifact_dir)
     summary = json.loads((folder / "summary.json").read_text())
     assert summary["people"]["patient"] == other and summary["people"]["rule"] == "chosen_by_user"
+
+
+def test_the_people_check_points_at_the_card_on_the_page() -> None:
+    from app.services import results
+    from worker.pipeline.pose import follow
+
+    assert results.PEOPLE_CHECK == follow.PEOPLE_CHECK  # the same words, kept apart
+    line = f"One person in view, taken as the patient. {follow.PEOPLE_CHECK}"
+    assert results._page_words(line, healthy=False).endswith(
+        "Check the choice under “People in view” below."
+    )
+    assert "subject's" in results._page_words("The patient's left hand was lost.", healthy=True)
