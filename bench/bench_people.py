@@ -13,6 +13,7 @@ import os
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -23,7 +24,8 @@ os.environ.setdefault("GLOG_minloglevel", "2")
 
 from tests.pipeline import people_clips as pc  # noqa: E402
 from worker.pipeline import analysis, video  # noqa: E402
-from worker.pipeline.pose.base import BODY_INDEX  # noqa: E402
+from worker.pipeline.errors import PoseError  # noqa: E402
+from worker.pipeline.pose.base import BODY_INDEX, PoseSequence  # noqa: E402
 
 MEDIA = ROOT.parent / "shared" / "media"
 FPS = 15.0
@@ -86,7 +88,9 @@ def composite_row(name: str, src: list[np.ndarray], tmp: Path) -> list[str]:
     return [*row, row_auto]
 
 
-def _view(path: Path, params: analysis.AnalysisParams, at=None):  # type: ignore[no-untyped-def]
+def _view(
+    path: Path, params: analysis.AnalysisParams, at: tuple[float, float] | None = None
+) -> tuple[Any, Any]:
     """(the patient view, the people found) for ``params``; ``at`` = the user's point."""
     from worker.pipeline.camera import Calibration
     from worker.pipeline.pose import follow
@@ -100,7 +104,7 @@ def _view(path: Path, params: analysis.AnalysisParams, at=None):  # type: ignore
     return view, found
 
 
-def tracked(pose) -> float:  # type: ignore[no-untyped-def]
+def tracked(pose: PoseSequence) -> float:
     arm = [BODY_INDEX[f"{pose.hand}_{j}"] for j in ("shoulder", "elbow", "wrist")]
     return float(((pose.hand_score >= 0.5) & (pose.body_visibility[:, arm] >= 0.5).all(1)).mean())
 
@@ -124,7 +128,11 @@ def occlusion_rows(label: str, frames: list[np.ndarray], fps: float, tmp: Path) 
         clip = pc.write(tmp / f"{name}.mp4", occ, fps)
         row = [f"{label} {name}"]
         for params in (before, after):
-            r = analysis.analyze(clip, "right", params)
+            try:
+                r = analysis.analyze(clip, "right", params)
+            except PoseError:  # "never tracked together": nothing valid
+                row += ["0.00", "0.00 (no track)"]
+                continue
             row += [f"{tracked(r.pose):.2f}", f"{r.angles.valid.mean():.2f}"]
         row.append(f"{r.angles.valid[seen].mean():.2f} of {seen.sum()}")
         both = r.angles.valid & clean.angles.valid
@@ -164,8 +172,13 @@ def main() -> None:
     seated = [cv2.resize(f, (520, 476), interpolation=cv2.INTER_CUBIC) for f in seated]
     thumbs = pc.read_frames(MEDIA / "upper_body_thumbs_up_720p.mp4", 22.0, 3.0, 1.0)
     thumbs = [cv2.resize(f, (960, 540), interpolation=cv2.INTER_AREA) for f in thumbs]
+    # A second held-out set, made after the tuning of issue 10's hand track was done: the same
+    # clip's later segment (4.5-7.5 s), which no tuning and no earlier measurement saw.
+    fresh = pc.read_frames(MEDIA / "upper_body_thumbs_up_720p.mp4", 22.0, 3.0, 4.5)
+    fresh = [cv2.resize(f, (960, 540), interpolation=cv2.INTER_AREA) for f in fresh]
     for label, frames, fps in (("seated (tuned)", seated, 10.0),
-                               ("thumbs (held out)", thumbs, 22.0)):  # fmt: skip
+                               ("thumbs (held out)", thumbs, 22.0),
+                               ("thumbs fresh (held out)", fresh, 22.0)):  # fmt: skip
         for r in occlusion_rows(label, frames, fps, tmp):
             if len(r) == 3:
                 print(f"{r[0]:<24}{'':>21}{r[1] + ' / ' + r[2]:>20}")

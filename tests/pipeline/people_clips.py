@@ -140,7 +140,9 @@ def write(path: Path, frames: list[np.ndarray], fps: float) -> Path:
         for i, rgb in enumerate(frames):
             # RGB -> YUV 4:2:0 here, not in libswscale (whose first call in a process rounds
             # differently from later ones).
-            yuv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2YUV_I420)
+            yuv = np.asarray(
+                cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2YUV_I420), np.uint8
+            )
             frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
             frame.pts, frame.time_base = round(i / fps / tb), tb
             for packet in stream.encode(frame):

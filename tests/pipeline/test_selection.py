@@ -121,3 +121,28 @@ def test_reacquire_box_lies_beyond_the_wrist() -> None:
     x0, y0, x1, y1 = box
     assert y0 < 500 < (y0 + y1) / 2 < y1 and x0 < 500 < x1
     assert reacquire_box(wrist, np.array([np.nan, np.nan]), None, (1920, 1080)) is None
+
+
+def test_the_hand_track_holds_when_the_pose_wrist_jumps_to_a_neighbours_hand() -> None:
+    """Composite B (issue 10): a second person raises her hand just above the patient's; Pose
+    moves the patient's wrist onto it while the patient's own hand, where the track was on
+    the previous frame, is 0.6 shoulder widths below the pose wrist."""
+    body = body_at(960)
+    wrist = body[BODY_INDEX["right_wrist"]]
+    u = wrist - body[BODY_INDEX["right_elbow"]]
+    u = u / np.linalg.norm(u)
+    neighbour = wrist + np.array([4.0, -8.0])  # where the pose wrist went
+    patient = wrist + 125 * u  # her own hand, along the same line
+    wrists, mcps = np.array([neighbour, patient]), np.array([neighbour + 60 * u, patient + 60 * u])
+    previous = patient - 12 * u  # the track on the previous frame
+    assert pick_tested_hand(wrists, body, VIS, "right", 200.0, hand_mcps=mcps) == 0
+    assert pick_tested_hand(wrists, body, VIS, "right", 200.0, hand_mcps=mcps,
+                            previous=previous) == 1  # fmt: skip
+    # Only her hand in the square, beyond the gap from the pose wrist: kept by the track alone.
+    alone = np.array([wrist + 140 * u])
+    assert pick_tested_hand(alone, body, VIS, "right", 200.0) is None
+    assert pick_tested_hand(alone, body, VIS, "right", 200.0, previous=previous) == 0
+    # A track further than max_step from every hand gives way to the pose rule.
+    far = patient + 200 * u
+    assert pick_tested_hand(wrists, body, VIS, "right", 200.0, hand_mcps=mcps,
+                            previous=far) == 0  # fmt: skip

@@ -30,6 +30,9 @@ log = logging.getLogger(__name__)
 _MP_BODY = (11, 12, 13, 14, 15, 16, 23, 24)
 _MP_KNUCKLES = {"left": (17, 19, 21), "right": (18, 20, 22)}
 # After this many frames without the hand, its search square grows (``widen_lost``).
+# A frame whose hand was kept by its track while the pose's wrist went elsewhere (onto a
+# neighbour's hand): the hand is measured, the arm is not (the wrist's visibility is zeroed).
+HELD = "pose wrist off the tracked hand (on another hand?); arm not measured"
 _LOST_FRAMES = 3
 
 
@@ -87,6 +90,8 @@ class MediaPipePoseEstimator:
         self._max_num_hands = max_num_hands
         self._crop: tuple[int, int, int, int] | None = None
         self._lost = 0
+        self._prev_hand: np.ndarray | None = None
+        self._held = 0
         self._still_hands = None
         self._selection = selection or SelectionParams()
         self._pose = None
@@ -114,6 +119,8 @@ class MediaPipePoseEstimator:
         self._track = None
         self._crop = None
         self._lost = 0
+        self._prev_hand = None
+        self._held = 0
 
     def close(self) -> None:
         for model in (self._pose, self._hands, self._still_hands):
@@ -157,6 +164,8 @@ class MediaPipePoseEstimator:
         if found is None and self._reacquire:
             found = self._reacquire_hand(rgb, lm, body_image, vis, hand)
         self._lost = 0 if found is not None else self._lost + 1
+        by_track = found is not None and self._by_track_only(found[0], body_image, vis, hand)
+        self._remember(found, body_image, hand, width_px)
         if self._crop_hand and found is not None and self._follow_hand:
             # Follow the hand itself while it is found (a pose wrist can lag behind it).
             self._crop = square_around(found[0].mean(axis=0), self._selection.hand_crop * width_px,
@@ -177,7 +186,42 @@ class MediaPipePoseEstimator:
         wrist = body_world[4 if hand == "left" else 5]
         hand_world = local - local[0] + wrist
         assert body_world.shape == (J_BODY, 3) and hand_world.shape == (J_HAND, 3)
+        if by_track:
+            # The hand is hers, but the pose's arm ends on another hand: no arm angle holds.
+            vis = vis.copy()
+            vis[BODY_INDEX[f"{hand}_wrist"]] = 0.0
+            return PoseFrame(body_world, body_image, vis, hand_world, hand_image, score, HELD)
         return PoseFrame(body_world, body_image, vis, hand_world, hand_image, score, "")
+
+    def _by_track_only(
+        self, image: np.ndarray, body_image: np.ndarray, vis: np.ndarray, hand: Hand
+    ) -> bool:
+        """Whether the hand found (image (21, 2) px) was taken only for continuing the hand
+        track: the pose rules alone (no ``previous``) would refuse it."""
+        if self._prev_hand is None or self._held >= self._selection.hold_frames:
+            return False
+        assert self._track is not None
+        return pick_tested_hand(
+            image[[0]], body_image, vis, hand, self._track.width_px or 1.0, self._selection,
+            hand_mcps=image[[9]],
+        ) is None  # fmt: skip
+
+    def _remember(
+        self,
+        found: tuple[np.ndarray, ...] | None,
+        body_image: np.ndarray,
+        hand: Hand,
+        width_px: float,
+    ) -> None:
+        """Keep the hand's wrist for the next frame's continuity (``pick_tested_hand``'s
+        ``previous``), counting the frames it was held away from the pose wrist."""
+        if found is None:
+            self._prev_hand, self._held = None, 0
+            return
+        self._prev_hand = found[0][0]
+        gap = np.linalg.norm(found[0][0] - body_image[BODY_INDEX[f"{hand}_wrist"]])
+        away = not gap <= self._selection.max_hand_gap * width_px
+        self._held = self._held + 1 if away else 0
 
     def _tested_hand(
         self,
@@ -199,6 +243,7 @@ class MediaPipePoseEstimator:
             np.array([im[0] for im in image]), body_image, vis, hand,
             self._track.width_px or 1.0, self._selection,
             hand_mcps=np.array([im[9] for im in image]),
+            previous=self._prev_hand if self._held < self._selection.hold_frames else None,
         )  # fmt: skip
         if idx is None:
             return None

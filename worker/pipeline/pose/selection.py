@@ -17,6 +17,9 @@ further away is refused). Among those, the tested hand is the one that continues
 forearm: its wrist near the pose wrist and its palm (wrist -> middle MCP) pointing on from the
 elbow -> wrist direction. A therapist's hand gripping the patient's wrist lies on the wrist too,
 but points along the therapist's own forearm, so nearness alone would pick it (issue 10).
+Once tracked, the hand keeps to the hand it followed (a hand moves less than ``max_step``
+shoulder widths a frame; the pose wrist can jump onto a neighbour's hand), for at most
+``hold_frames`` frames away from the pose wrist.
 
 Following the chosen patient (``PatientView``): the models see a crop centred on the patient's
 seat, with every other person's head greyed out (MediaPipe's person detector keys on heads), and
@@ -38,7 +41,11 @@ class SelectionParams:
     """Thresholds for the patient and hand rules (distances in shoulder widths).
 
     ``hand_crop`` is the side of the square searched for the tested hand, centred just past
-    the tested wrist.
+    the tested wrist. ``max_step`` (per frame) and ``hold_frames`` keep the hand track on the
+    hand it followed when the pose wrist leaves it (``pick_tested_hand``): 0.45 shoulder widths
+    a frame is about 2.4 m/s at 15 fps, faster than a hand moves in the test, and 10 frames
+    (0.3-0.7 s) outlast the pose wrist's stay on the neighbour's hand in composite B (0.4 s).
+    Chosen on the tuned composites A and B with the second person 5-12 frames ahead.
     """
 
     min_visibility: float = 0.5
@@ -52,6 +59,8 @@ class SelectionParams:
     along_reach: float = 1.2
     along_width: float = 0.35
     along_cos: float = 0.7
+    max_step: float = 0.45
+    hold_frames: int = 10
 
 
 class PatientTrack:
@@ -110,6 +119,7 @@ def pick_tested_hand(
     shoulder_width_px: float,
     params: SelectionParams | None = None,
     hand_mcps: np.ndarray | None = None,
+    previous: np.ndarray | None = None,
 ) -> int | None:
     """Index of the detected hand that is the patient's tested hand, or None.
 
@@ -122,6 +132,14 @@ def pick_tested_hand(
         hand_mcps: (N, 2) px, middle-finger MCP of each detected hand: with it, the hand that
             continues the forearm wins (cost = distance / shoulder width + ``forearm_weight``
             * (1 - cos) of the palm vs elbow -> wrist angle); without it, the nearest.
+        previous: (2,) px, the tested hand's wrist on the previous frame, when it was found
+            (the caller stops giving it after ``hold_frames`` frames held away from the pose
+            wrist). MediaPipe Pose, a whole-body model at low resolution, can move the patient's
+            wrist onto a neighbour's hand raised or gripping next to hers (composite B, issue
+            10), while a hand does not move ``max_step`` shoulder widths in a frame. So when
+            some hand continues the track (within ``max_step`` of ``previous``), only such
+            hands are candidates, however far the pose wrist went; the cost above picks among
+            them (duplicate readings of one hand, or two hands both close to the track).
 
     Example:
         >>> body = np.full((8, 2), np.nan); body[4] = (100, 300); body[5] = (400, 300)
@@ -165,6 +183,13 @@ def pick_tested_hand(
         ok = (d_tested <= d_other) & ((d_tested <= params.max_hand_gap * scale) | further_on)
         ok &= cos >= params.min_forearm_cos
         cost = cost + params.forearm_weight * (1.0 - cos)
+    if previous is not None and np.isfinite(previous).all():
+        step = np.linalg.norm(hand_wrists - previous, axis=1) / scale
+        follows = (d_tested <= d_other) & (step <= params.max_step)
+        if hand_mcps is not None and np.isfinite(elbow).all():
+            follows &= cos >= params.min_forearm_cos
+        if follows.any():
+            ok = follows
     if not ok.any():
         return None
     return int(np.argmin(np.where(ok, cost, np.inf)))
