@@ -22,12 +22,15 @@ import numpy as np
 
 from worker.pipeline import decode, video
 from worker.pipeline.analyze_file import calibrate
+from worker.pipeline.calibration import CalibrationParams, calibrate_video
 from worker.pipeline.calibration.boxnet import segment_box_net
 from worker.pipeline.calibration.masks import ConsensusParams, consensus, create_segmenter
 from worker.pipeline.calibration.scenes import SceneParams, paint_arm, render_scene
 from worker.pipeline.calibration.spread import SPREAD_FRAMES, frame_pitch_spread
 from worker.pipeline.pose.base import create_estimator
 from worker.pipeline.video import TIMELINE_FPS
+
+SILHOUETTE_ONLY = CalibrationParams(point_map_options=(("edges", None),))
 
 
 def make_clip(path: Path, seconds: float, seed: int) -> tuple[float, float]:
@@ -60,6 +63,13 @@ def main() -> None:
         t0 = time.perf_counter()
         cal = calibrate(clip, info)
         calib_s = time.perf_counter() - t0
+        # The box method alone, with and without its edge refinement (``boxedges``).
+        t0 = time.perf_counter()
+        box = calibrate_video(clip, info, "auto")
+        box_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        plain = calibrate_video(clip, info, "auto", SILHOUETTE_ONLY)
+        plain_s = time.perf_counter() - t0
 
         # The learned mask runs only where the colour mask takes a table for the box; time it
         # as if every sampled frame needed it (first call: torch import and weights included).
@@ -100,6 +110,8 @@ def main() -> None:
         ("calibration frames used", str(cal.details.get("frames_used"))),
         ("calibration s (decode + masks + fit)", f"{calib_s:.2f}"),
         ("  of which masks + fit s", f"{cal.details.get('seconds', float('nan')):.2f}"),
+        ("box method s / pitch (edge-refined fit)", f"{box_s:.2f} / {box.pitch_deg:.2f}"),
+        ("box method s / pitch (silhouette only)", f"{plain_s:.2f} / {plain.pitch_deg:.2f}"),
         (f"learned mask on all {len(sampled)} frames s (worst case)", f"{net_s:.2f}"),
         (f"pose s ({args.backend}, 1 process, {per_frame * 1000:.0f} ms/frame)", f"{pose_s:.1f}"),
         ("calibration / pose", f"{100 * calib_s / pose_s:.1f} %  (target <= 10 %)"),

@@ -15,7 +15,11 @@ bad mask (the voted segmentation's IoU with the true mask < 0.85), fit wrong (|p
 > 3° on a good mask), right but untrusted, trusted (and trusted but wrong).
 
     .venv/bin/python bench/bench_calibration_trust.py [--tune 80] [--held-out 40] [--frames 6]
-        [--jsonl rows.jsonl]
+        [--held-out-start 100000] [--no-edges] [--jsonl rows.jsonl]
+
+``--held-out-start`` picks another held-out block (seeds 100000-100039 have been looked at in
+earlier sessions; 100040-100119 is the fresh one); ``--no-edges`` switches the box fit's edge
+refinement off (the silhouette fit alone, as before ``boxedges``).
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from worker.pipeline.calibration import calibrate_frames
+from worker.pipeline.calibration import CalibrationParams, calibrate_frames
 from worker.pipeline.calibration.automatic import AUTO_TRUST_CONFIDENCE, box_trust, needs_spread
 from worker.pipeline.calibration.box import BoxPose
 from worker.pipeline.calibration.boxfit import render_silhouette
@@ -86,7 +90,7 @@ def bucket(row: dict[str, Any], threshold: float) -> str:
     return "fit wrong" if row["err"] > WRONG_DEG else "right, untrusted"
 
 
-def measure(seed: int, n_frames: int) -> dict[str, Any]:
+def measure(seed: int, n_frames: int, params: CalibrationParams | None = None) -> dict[str, Any]:
     scene = render_scene(seed, WIDE, n_frames=n_frames)
     truth_p, truth_r = scene.camera.pitch_deg, scene.camera.roll_deg
     row: dict[str, Any] = {"seed": seed, "pitch": truth_p, "roll": truth_r,
@@ -94,7 +98,7 @@ def measure(seed: int, n_frames: int) -> dict[str, Any]:
                            "seg_iou": segmentation_iou(scene)}  # fmt: skip
     t0 = time.perf_counter()
     try:
-        cal = calibrate_frames(list(enumerate(scene.frames)), "auto")
+        cal = calibrate_frames(list(enumerate(scene.frames)), "auto", params)
     except CalibrationError as exc:
         return row | {"failed": exc.reason, "seconds": time.perf_counter() - t0}
     d = cal.details
@@ -102,7 +106,8 @@ def measure(seed: int, n_frames: int) -> dict[str, Any]:
     iou = float("nan")
     if pose:
         w, h = scene.camera.size
-        sil = render_silhouette(BoxPose(*pose[:6], focal_px=pose[6], size=(w, h)), 1) > 0.5
+        p = [float(v) for v in pose]
+        sil = render_silhouette(BoxPose(p[0], p[1], p[2], p[3], p[4], p[5], p[6], (w, h)), 1) > 0.5
         gt = scene.mask > 0
         iou = float((sil & gt).sum() / max((sil | gt).sum(), 1))
     assert cal.pitch_deg is not None
@@ -132,6 +137,10 @@ def measure(seed: int, n_frames: int) -> dict[str, Any]:
             "yaw": d.get("yaw_deg"),
             "area": d.get("box_area_frac"),
             "best_frame_iou": d.get("best_frame_iou"),
+            "silhouette_pitch": d.get("silhouette_pitch_deg"),
+            "edge_support": d.get("edge_support"),
+            "edge_inner_support": d.get("edge_inner_support"),
+            "edge_chamfer_px": d.get("edge_chamfer_px"),
             "other_rules_ok": not others,
             "iou": iou,
             "seconds": time.perf_counter() - t0,
@@ -213,12 +222,16 @@ def main() -> None:
     ap.add_argument("--tune", type=int, default=80)
     ap.add_argument("--tune-from", type=int, default=0, help="first tuning seed")
     ap.add_argument("--held-out", type=int, default=40)
+    ap.add_argument("--held-out-start", type=int, default=HELD_OUT_BASE, help="first held-out seed")
+    ap.add_argument("--no-edges", action="store_true", help="silhouette fit only (no boxedges)")
     ap.add_argument("--frames", type=int, default=6)
     ap.add_argument("--jsonl", type=Path, default=None, help="also write every row here")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
-    tune = [measure(s, args.frames) for s in range(args.tune_from, args.tune)]
-    held = [measure(HELD_OUT_BASE + s, args.frames) for s in range(args.held_out)]
+    params = CalibrationParams(point_map_options=(("edges", None),)) if args.no_edges else None
+    tune = [measure(s, args.frames, params) for s in range(args.tune_from, args.tune)]
+    start = args.held_out_start
+    held = [measure(start + s, args.frames, params) for s in range(args.held_out)]
     if args.jsonl:
         with args.jsonl.open("w") as fh:
             for name, rows in (("tune", tune), ("held_out", held)):
@@ -238,7 +251,7 @@ def main() -> None:
           f"{margin} (shipped: AUTO_TRUST_CONFIDENCE = {AUTO_TRUST_CONFIDENCE})")  # fmt: skip
     bucket_table(tune, "TUNING")
     shipped_table(tune, "TUNING")
-    band_table(held, f"HELD-OUT scenes (seeds {HELD_OUT_BASE}.., never tuned on)")
+    band_table(held, f"HELD-OUT scenes (seeds {start}-{start + args.held_out - 1})")
     bucket_table(held, "HELD-OUT")
     shipped_table(held, "HELD-OUT")
     st = trusted_stats(held, AUTO_TRUST_CONFIDENCE)

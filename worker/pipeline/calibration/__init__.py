@@ -12,8 +12,9 @@ The paper's algorithm, one module per step (the ``auto`` method):
    filtered, voted and the best frame t* chosen. The CPU default is the wood-colour prior
    (``wood``); SegMAN plugs in as ``segman`` (``backends``).
 2. ``pointmap``: a ``PointMapSource`` gives the point map of t*. The CPU default fits the known
-   box (``box``) to the voted mask (``boxfit``) and ray-casts it; SAM 3D Objects plugs in as
-   ``sam3d_objects`` (``backends``).
+   box (``box``) to the voted mask (``boxfit``), refines the fit on the image's edges (the
+   kept frames' median, ``frames.still_image``; ``boxedges``) and ray-casts it; SAM 3D
+   Objects plugs in as ``sam3d_objects`` (``backends``).
 3. ``normals``: the pitch is 90° − the median of θ = atan2(n_z, −n_y) over the front face.
 
 The other methods: ``marker`` (a printed ArUco marker), ``corners`` (four clicked top-rim

@@ -43,7 +43,15 @@ AUTOMATIC_METHODS = ("auto", "marker")
 # Tried and not kept: a stricter rule for boxes cut by the frame (CUT_FACTOR 0.5, threshold
 # 0.35: 44 of 120 on tuning, p95 2.6°) let two whole wooden-table boxes 3.0° and 8.8° off
 # into the held-out trusted set (bench/bench_calibration_trust.py).
+# With the edge refinement (``boxedges``), re-measured on the tuning scenes (seeds 0-119, 6
+# frames) and the earlier held-out block 100000-100039 (seen before, so tuned on too): the edge
+# support replaces the silhouette's pitch tolerance (a refined pitch no longer rests on the
+# silhouette alone). Support >= 0.5 was right (<= 3°) on all but one; below 0.35 most were
+# wrong. Zero at 0.35, full at 0.55, the same 0.5 threshold: 80 of 160 trusted, p95 2.4°,
+# max 4.0°; a flat region (0.3-0.4 / 0.5-0.6 / threshold 0.4-0.6 give 77-81).
 AUTO_TRUST_CONFIDENCE = 0.5
+EDGE_SUPPORT_ZERO = 0.35
+EDGE_SUPPORT_FULL = 0.55
 TOLERANCE_FULL_DEG = 2.0
 TOLERANCE_ZERO_DEG = 6.0
 CUT_FACTOR = 0.75
@@ -149,12 +157,15 @@ def box_confidence(
     cut_by_frame: bool,
     area_frac: float,
     pitch_tolerance_deg: float = TOLERANCE_FULL_DEG,
+    edge_support: float | None = None,
 ) -> float:
     """Confidence of the box method.
 
     Measured on rendered scenes (``bench/bench_calibration_trust.py``): a good silhouette fit
     alone does not mean a right pitch (steep cameras fit many pitches equally well); the pitch
-    profile's tolerance does separate them, so it weighs most.
+    profile's tolerance does separate them, so it weighs most. A fit refined on the image's
+    edges (``boxedges``) is judged by its edge support instead: how many of the model's visible
+    edges lie on an image edge.
 
     Args:
         fit_confidence: the point-map source's own confidence, [0, 1].
@@ -163,14 +174,21 @@ def box_confidence(
         cut_by_frame: the voted box mask touches the image border.
         area_frac: fraction of the image the voted box mask covers, [0, 1].
         pitch_tolerance_deg: the fit's pitch tolerance (``boxfit.BoxFit``): full confidence at
-            ``TOLERANCE_FULL_DEG`` or less, none at ``TOLERANCE_ZERO_DEG`` or more.
+            ``TOLERANCE_FULL_DEG`` or less, none at ``TOLERANCE_ZERO_DEG`` or more; used when
+            ``edge_support`` is None.
+        edge_support: the edge-refined fit's support (``boxedges.EdgeFit.support``), [0, 1]:
+            none at ``EDGE_SUPPORT_ZERO`` or less, full at ``EDGE_SUPPORT_FULL`` or more.
 
     Returns:
         Confidence in [0, 1].
     """
     confidence = float(fit_confidence * min(1.0, kept_frac / 0.3))
-    span = TOLERANCE_ZERO_DEG - TOLERANCE_FULL_DEG
-    confidence *= float(np.clip((TOLERANCE_ZERO_DEG - pitch_tolerance_deg) / span, 0.0, 1.0))
+    if edge_support is None:
+        span = TOLERANCE_ZERO_DEG - TOLERANCE_FULL_DEG
+        confidence *= float(np.clip((TOLERANCE_ZERO_DEG - pitch_tolerance_deg) / span, 0.0, 1.0))
+    else:
+        span = EDGE_SUPPORT_FULL - EDGE_SUPPORT_ZERO
+        confidence *= float(np.clip((edge_support - EDGE_SUPPORT_ZERO) / span, 0.0, 1.0))
     if cut_by_frame:
         confidence *= CUT_FACTOR  # the box runs out of the frame: fewer edges constrain the fit
     if area_frac > 0.6:

@@ -133,6 +133,75 @@ def _nelder_mead(
                              "initial_simplex": simplex})  # fmt: skip
 
 
+@dataclass(frozen=True)
+class SilhouetteCost:
+    """The silhouette fit's objective over the pose vector x.
+
+    x = (pitch °, roll °, yaw °, log distance m, u / W, v / H, log(focal / prior focal)).
+    ``cost(x)`` = 1 − weighted soft IoU with the mask + the focal prior (2 outside the search
+    box); ``pose_of(x)`` the full-size pose; ``prior_focal_px`` the focal x[6] is relative to.
+    """
+
+    cost: Callable[[np.ndarray], float]
+    pose_of: Callable[[np.ndarray], BoxPose]
+    prior_focal_px: float
+    fixed_focal: bool
+
+    def vector(self, pose: BoxPose) -> np.ndarray:
+        """The x of a full-size pose (inverse of ``pose_of``)."""
+        w, h = pose.size
+        f = 0.0 if self.fixed_focal else math.log(pose.focal_px / self.prior_focal_px)
+        return np.array([pose.pitch_deg, pose.roll_deg, pose.yaw_deg, math.log(pose.distance_m),
+                         pose.u / w, pose.v / h, f])  # fmt: skip
+
+
+def silhouette_cost(
+    box_mask: np.ndarray, params: BoxFitParams, weight: np.ndarray | None = None
+) -> SilhouetteCost:
+    """The objective ``fit_box`` minimises (and ``boxedges`` keeps in its own).
+
+    Args:
+        box_mask: (H, W) bool box mask with at least one pixel.
+        params: fit settings (``work_px``, focal prior, supersampling).
+        weight: (H, W) trust in each mask pixel, [0, 1]; None = all 1.
+    """
+    h, w = box_mask.shape
+    s = min(1.0, params.work_px / max(h, w))
+    ws, hs = round(w * s), round(h * s)
+    target = cv2.resize(box_mask.astype(np.float32), (ws, hs), interpolation=cv2.INTER_AREA)
+    # Only a window around the box matters: crop to it (with a margin) to save time.
+    tys, txs = np.nonzero(target > 0)
+    mx, my = int(0.25 * (np.ptp(txs) + 1)) + 2, int(0.5 * (np.ptp(tys) + 1)) + 2
+    roi = (max(int(txs.min()) - mx, 0), max(int(tys.min()) - my, 0),
+           min(int(txs.max()) + mx + 1, ws), min(int(tys.max()) + my + 1, hs))  # fmt: skip
+    target = target[roi[1] : roi[3], roi[0] : roi[2]]
+    wmap = None
+    if weight is not None:
+        wmap = cv2.resize(np.asarray(weight, np.float32), (ws, hs), interpolation=cv2.INTER_AREA)
+        wmap = wmap[roi[1] : roi[3], roi[0] : roi[2]]
+    f0 = params.focal_px or focal_from_hfov(w, params.hfov_prior_deg)
+    small_size = (ws, hs)
+    sx, sy = ws / w, hs / h
+
+    def pose_of(x: np.ndarray) -> BoxPose:
+        f = f0 * math.exp(x[6]) if params.focal_px is None else f0
+        return BoxPose(float(x[0]), float(x[1]), float(x[2]), float(math.exp(x[3])),
+                       float(x[4]) * w, float(x[5]) * h, f, (w, h))  # fmt: skip
+
+    def cost(x: np.ndarray) -> float:
+        if not (-5 < x[0] < 85 and -30 < x[1] < 30 and -45 < x[2] < 45 and abs(x[6]) < 0.8):
+            return 2.0
+        pose = pose_of(x)
+        small = BoxPose(pose.pitch_deg, pose.roll_deg, pose.yaw_deg, pose.distance_m,
+                        (pose.u + 0.5) * sx - 0.5, (pose.v + 0.5) * sy - 0.5, pose.focal_px * sx,
+                        small_size)  # fmt: skip
+        sil = render_silhouette(small, params.supersample, roi)
+        fit = _soft_iou(sil, target, wmap)
+        return 1.0 - fit + params.focal_prior_weight * float(x[6]) ** 2
+
+    return SilhouetteCost(cost, pose_of, f0, params.focal_px is not None)
+
+
 def fit_box(
     box_mask: np.ndarray, params: BoxFitParams | None = None, weight: np.ndarray | None = None
 ) -> BoxFit:
@@ -156,39 +225,8 @@ def fit_box(
     ys, xs = np.nonzero(box_mask)
     if xs.size < 50:
         raise CalibrationError("No box was found to calibrate from.")
-    s = min(1.0, params.work_px / max(h, w))
-    ws, hs = round(w * s), round(h * s)
-    target = cv2.resize(box_mask.astype(np.float32), (ws, hs), interpolation=cv2.INTER_AREA)
-    # Only a window around the box matters: crop to it (with a margin) to save time.
-    tys, txs = np.nonzero(target > 0)
-    mx, my = int(0.25 * (np.ptp(txs) + 1)) + 2, int(0.5 * (np.ptp(tys) + 1)) + 2
-    roi = (max(int(txs.min()) - mx, 0), max(int(tys.min()) - my, 0),
-           min(int(txs.max()) + mx + 1, ws), min(int(tys.max()) + my + 1, hs))  # fmt: skip
-    target = target[roi[1] : roi[3], roi[0] : roi[2]]
-    wmap = None
-    if weight is not None:
-        wmap = cv2.resize(np.asarray(weight, np.float32), (ws, hs), interpolation=cv2.INTER_AREA)
-        wmap = wmap[roi[1] : roi[3], roi[0] : roi[2]]
-    f0 = params.focal_px or focal_from_hfov(w, params.hfov_prior_deg)
-    small_size = (ws, hs)
-    sx, sy = ws / w, hs / h
-
-    # x = (pitch, roll, yaw, log distance, u / w, v / h, log focal / prior focal)
-    def pose_of(x: np.ndarray) -> BoxPose:
-        f = f0 * math.exp(x[6]) if params.focal_px is None else f0
-        return BoxPose(float(x[0]), float(x[1]), float(x[2]), float(math.exp(x[3])),
-                       float(x[4]) * w, float(x[5]) * h, f, (w, h))  # fmt: skip
-
-    def cost(x: np.ndarray) -> float:
-        if not (-5 < x[0] < 85 and -30 < x[1] < 30 and -45 < x[2] < 45 and abs(x[6]) < 0.8):
-            return 2.0
-        pose = pose_of(x)
-        small = BoxPose(pose.pitch_deg, pose.roll_deg, pose.yaw_deg, pose.distance_m,
-                        (pose.u + 0.5) * sx - 0.5, (pose.v + 0.5) * sy - 0.5, pose.focal_px * sx,
-                        small_size)  # fmt: skip
-        sil = render_silhouette(small, params.supersample, roi)
-        fit = _soft_iou(sil, target, wmap)
-        return 1.0 - fit + params.focal_prior_weight * float(x[6]) ** 2
+    problem = silhouette_cost(box_mask, params, weight)
+    cost, pose_of, f0 = problem.cost, problem.pose_of, problem.prior_focal_px
 
     # Start: centre of the mask's bounding box; distance from its width at the prior focal.
     x0, x1, y0, y1 = xs.min(), xs.max(), ys.min(), ys.max()

@@ -112,3 +112,28 @@ def read_image(path: str | Path) -> list[tuple[int, np.ndarray]]:
     if bgr is None:
         raise NotAVideoError(f"The image {Path(path).name} could not be read.")
     return [(0, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))]
+
+
+MEDIAN_FRAMES = 9  # frames the still image is the median of
+
+
+def still_image(frames: list[np.ndarray], long_px: int, at_most: int = MEDIAN_FRAMES) -> np.ndarray:
+    """The frames' pixel-wise median at ``long_px`` (the arm that moves over the box is gone
+    where it did not stay; the box, which does not move, stays sharp).
+
+    Args:
+        frames: (H, W, 3) uint8 RGB frames of one static camera (e.g. the kept ones).
+        long_px: the result's long side (never larger than the frames').
+        at_most: so many frames, evenly spread, are used.
+
+    Returns:
+        (h, w, 3) uint8 RGB.
+    """
+    if not frames:
+        raise ValueError("no frames")
+    h, w = frames[0].shape[:2]
+    s = min(1.0, long_px / max(h, w))
+    size = (max(1, round(w * s)), max(1, round(h * s)))
+    pick = np.unique(np.linspace(0, len(frames) - 1, min(at_most, len(frames))).round().astype(int))
+    small = np.stack([cv2.resize(frames[i], size, interpolation=cv2.INTER_AREA) for i in pick])
+    return np.sort(small, axis=0)[len(small) // 2]

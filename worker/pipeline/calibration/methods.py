@@ -40,6 +40,7 @@ from worker.pipeline.calibration.frames import (
     read_frame,
     read_frames,
     read_image,
+    still_image,
 )
 from worker.pipeline.calibration.marker import MarkerParams, marker_calibration
 from worker.pipeline.calibration.masks import ConsensusParams, consensus, create_segmenter
@@ -71,6 +72,8 @@ class CalibrationParams:
         consensus_px: masks are filtered and voted at this long side (pixels).
         agreement_full: a mask pixel on which this fraction of the kept frames agree gets full
             weight in the box fit; at 50 % agreement it gets none.
+        still_px: long side of the kept frames' median handed to the point-map source (the
+            box fit's edge refinement matches edges at this size).
     """
 
     segmenter: str = "wood_color"
@@ -82,6 +85,7 @@ class CalibrationParams:
     focal_px: float | None = None
     consensus_px: int = 480
     agreement_full: float = 1.0
+    still_px: int = 640
 
 
 def _resize_mask(mask: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -126,16 +130,21 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
     agree = (kept_boxes == con.box).mean(axis=0)
     weight = np.clip((agree - 0.5) / (params.agreement_full - 0.5), 0.0, 1.0).astype(np.float32)
     weight = cv2.resize(weight, (w, h), interpolation=cv2.INTER_LINEAR)
-    pm = source.point_map(best_rgb, _resize_mask(con.mask, (w, h)), weight)
+    # The kept frames' median: the box's edges without the arm that moves over them.
+    still = still_image([frames[i][1] for i in np.flatnonzero(con.kept)], params.still_px)
+    pm = source.point_map(best_rgb, _resize_mask(con.mask, (w, h)), weight, still)
     roll = float(pm.details.get("roll_deg", 0.0))
     pitch = estimate_pitch(pm.points, pm.front, roll)
     box = con.box
     area_frac = float(box.mean())
     cut = bool(box[0].any() or box[-1].any() or box[:, 0].any() or box[:, -1].any())
     tolerance = float(pm.details.get("pitch_tolerance_deg", TOLERANCE_FULL_DEG))
+    support = pm.details.get("edge_support")
     confidence = round(
-        box_confidence(pm.confidence, float(con.kept.mean()), cut, area_frac, tolerance), 3
-    )
+        box_confidence(pm.confidence, float(con.kept.mean()), cut, area_frac, tolerance,
+                       None if support is None else float(support)),
+        3,
+    )  # fmt: skip
     problems = box_trust(confidence, int(con.kept.sum()), len(frames), pitch, roll)
     focal = float(pm.details.get("focal_px", focal_from_hfov(w)))
     outline = pm.details.get("box_corners_px")

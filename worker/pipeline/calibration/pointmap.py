@@ -10,13 +10,15 @@ mask (``boxfit``) and ray-casts the fitted model. SAM 3D Objects plugs in as ``s
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
 
 from worker.pipeline.calibration.box import BoxPose, box_faces, ray_hits
-from worker.pipeline.calibration.boxfit import BoxFitParams, Roi, fit_box, fit_confidence
+from worker.pipeline.calibration.boxedges import EdgeFitParams, refine_with_edges
+from worker.pipeline.calibration.boxfit import BoxFit, BoxFitParams, Roi, fit_box, fit_confidence
 from worker.pipeline.calibration.masks import FRONT, REST
 from worker.pipeline.calibration.wood import WoodColorParams, looks_like_table, segment_wood
 from worker.pipeline.errors import CalibrationError
@@ -54,12 +56,18 @@ class PointMapSource(Protocol):
     name: str
 
     def point_map(
-        self, rgb: np.ndarray, mask: np.ndarray, weight: np.ndarray | None = None
+        self,
+        rgb: np.ndarray,
+        mask: np.ndarray,
+        weight: np.ndarray | None = None,
+        still: np.ndarray | None = None,
     ) -> PointMap:
         """(H, W, 3) uint8 RGB and (H, W) uint8 3-class mask -> PointMap.
 
         ``weight`` (H, W) in [0, 1], optional: how far each mask pixel can be trusted (the
-        frames' agreement there); a source may ignore it.
+        frames' agreement there); ``still`` (h, w, 3) uint8, optional: the frames' median at
+        a smaller size of the same aspect (``frames.still_image``: the moving arm gone); a
+        source may ignore either.
         """
         ...
 
@@ -116,20 +124,40 @@ class BoxGeometryPointMap:
 
     name = "box_geometry"
 
-    def __init__(self, params: BoxFitParams | None = None) -> None:
+    def __init__(
+        self, params: BoxFitParams | None = None, edges: EdgeFitParams | None = EdgeFitParams()
+    ) -> None:
         self.params = params or BoxFitParams()
+        self.edges = edges  # None: the silhouette fit alone
 
     def point_map(
-        self, rgb: np.ndarray, mask: np.ndarray, weight: np.ndarray | None = None
+        self,
+        rgb: np.ndarray,
+        mask: np.ndarray,
+        weight: np.ndarray | None = None,
+        still: np.ndarray | None = None,
     ) -> PointMap:
         """(H, W, 3) RGB, (H, W) 3-class mask -> PointMap of the fitted box.
 
-        The front-face mask is the mask's own class 1 where it has one, else the fitted
-        model's front face within the box mask. ``weight`` (H, W) in [0, 1] down-weights
-        uncertain mask pixels in the fit.
+        The silhouette fit (``boxfit``) is refined on the image's edges (``boxedges``; on
+        ``still`` when given, else on ``rgb``) unless ``edges`` is None. The front-face mask is
+        the mask's own class 1 where it has one, else the fitted model's front face within the
+        box mask. ``weight`` (H, W) in [0, 1] down-weights uncertain mask pixels in the fit.
         """
         mask = np.asarray(mask)
-        fit = fit_box(mask > 0, self.params, weight)
+        # Refined on edges, the confidence rests on the edges, not on the silhouette's pitch
+        # profile: skip the profile (a sixth of the fit's time).
+        params = self.params if self.edges is None else replace(self.params, profile_iter=0)
+        fit = fit_box(mask > 0, params, weight)
+        silhouette_pitch = fit.pose.pitch_deg
+        edge: dict[str, float] = {}
+        if self.edges is not None:
+            image = np.asarray(rgb) if still is None else np.asarray(still)
+            ef = refine_with_edges(image, mask > 0, fit.pose, self.edges, self.params, weight)
+            fit = BoxFit(ef.pose, ef.iou)
+            edge = {"edge_chamfer_px": round(ef.chamfer_px, 3),
+                    "edge_support": round(ef.support, 3),
+                    "edge_inner_support": round(ef.inner_support, 3)}  # fmt: skip
         h, w = mask.shape
         ys, xs = np.nonzero(mask > 0)
         pad = 4
@@ -150,9 +178,15 @@ class BoxGeometryPointMap:
             details={
                 "fit_iou": round(fit.iou, 4),
                 "colour_prior_took_table": learned,
-                "pitch_tolerance_deg": round(min(fit.pitch_tolerance_deg, 99.0), 3),
                 "focal_px": round(fit.pose.focal_px, 1),
+                **(
+                    {}
+                    if math.isnan(fit.pitch_tolerance_deg)
+                    else {"pitch_tolerance_deg": round(min(fit.pitch_tolerance_deg, 99.0), 3)}
+                ),
                 "fit_pitch_deg": round(fit.pose.pitch_deg, 3),
+                "silhouette_pitch_deg": round(silhouette_pitch, 3),
+                **edge,
                 "roll_deg": round(fit.pose.roll_deg, 3),
                 "yaw_deg": round(fit.pose.yaw_deg, 3),
                 # the whole fitted pose (pitch, roll, yaw, distance m, u, v px, focal px), so

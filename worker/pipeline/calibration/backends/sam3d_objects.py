@@ -147,9 +147,14 @@ class Sam3dObjectsPointMap:
         log.info("SAM 3D Objects ready from %s (%s)", config_path, self.info)
 
     def point_map(
-        self, rgb: np.ndarray, mask: np.ndarray, weight: np.ndarray | None = None
+        self,
+        rgb: np.ndarray,
+        mask: np.ndarray,
+        weight: np.ndarray | None = None,
+        still: np.ndarray | None = None,
     ) -> PointMap:
-        """(H, W, 3) RGB and (H, W) 3-class mask -> PointMap in OpenCV axes (weight unused)."""
+        """(H, W, 3) RGB and (H, W) 3-class mask -> PointMap in OpenCV axes (weight and still
+        unused)."""
         rgb, mask = np.asarray(rgb), np.asarray(mask)
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.shape[:2] != mask.shape:
             raise ValueError(f"expected (H, W, 3) RGB and (H, W) mask, got {rgb.shape}, "
