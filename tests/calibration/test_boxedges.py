@@ -16,9 +16,9 @@ from worker.pipeline.calibration.boxedges import (
     edge_points,
     refine_with_edges,
 )
-from worker.pipeline.calibration.boxfit import fit_box, render_silhouette
+from worker.pipeline.calibration.boxfit import BoxFit, BoxFitParams, fit_box, render_silhouette
 from worker.pipeline.calibration.frames import still_image
-from worker.pipeline.calibration.pointmap import BoxGeometryPointMap
+from worker.pipeline.calibration.pointmap import BoxGeometryPointMap, raycast
 from worker.pipeline.calibration.scenes import Scene, SceneParams, render_scene
 
 POSE = BoxPose(30.0, 2.0, 5.0, 0.8, 330.0, 200.0, 480.0, (640, 360))
@@ -140,3 +140,32 @@ def test_confidence_rests_on_edge_support_when_refined() -> None:
     assert conf(0.6) == 1.0  # refined: the edges decide, the silhouette's profile does not
     assert conf(0.45) == pytest.approx(0.5)
     assert conf(0.3) == 0.0
+
+
+def test_edges_start_from_a_rough_silhouette_fit(
+    steep_scene: Scene, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Refined on edges, the silhouette fit runs with the cheap start settings (no restarts,
+    no pitch profile): the edges do the fine work, at a fraction of the time."""
+    from worker.pipeline.calibration import pointmap
+
+    seen_params: list[BoxFitParams] = []
+
+    def spy(mask: np.ndarray, params: BoxFitParams, weight: np.ndarray | None) -> BoxFit:
+        seen_params.append(params)
+        return fit_box(mask, params, weight)
+
+    monkeypatch.setattr(pointmap, "fit_box", spy)
+    edges = EdgeFitParams(start_max_iter=123, start_restarts=0)
+    pm = BoxGeometryPointMap(edges=edges).point_map(steep_scene.frames[0], steep_scene.mask)
+    (used,) = seen_params
+    assert (used.max_iter, used.restarts, used.profile_iter) == (123, 0, 0)
+    assert abs(pm.details["fit_pitch_deg"] - PITCH) <= 1.5
+    BoxGeometryPointMap(edges=None).point_map(steep_scene.frames[0], steep_scene.mask)
+    assert seen_params[1] == BoxFitParams()  # silhouette only: the full fit
+
+
+def test_raycast_points_are_float32_and_nan_off_the_box() -> None:
+    points, mask = raycast(POSE)
+    assert points.dtype == np.float32 and points.shape == (360, 640, 3)
+    assert np.isnan(points[mask == 0]).all() and np.isfinite(points[mask > 0]).all()

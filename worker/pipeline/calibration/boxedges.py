@@ -116,6 +116,12 @@ class EdgeFitParams:
         max_pitch_change_deg, max_pitch_deg: the refined pitch stays this close to the
             silhouette fit's and below this (near 80° the box's inside, seen from above, has
             edges that fit a wrong pose, and its front face vanishes).
+        restarts: at most this many restarts of the fine search from its best point.
+        start_max_iter, start_restarts: the silhouette fit that starts the refinement runs
+            with these (``BoxFitParams.max_iter``, ``restarts``): the edges do the fine work,
+            so a rough start is enough and much cheaper. Measured on seeds 100000-100039:
+            coverage kept; a coarser start (``work_px`` 150, or 100 scout iterations) and
+            fewer edge iterations (300, coarse 120) lost coverage or accuracy.
 
     Tried on the tuning scenes and not kept: starts at ±8° of pitch (fixed three scenes,
     broke three, twice the time) and fitting the lens's radial distortion as an eighth unknown
@@ -136,6 +142,9 @@ class EdgeFitParams:
     coarse_iter: int = 200
     max_pitch_change_deg: float = 12.0
     max_pitch_deg: float = 70.0
+    restarts: int = 1
+    start_max_iter: int = 300
+    start_restarts: int = 0
 
 
 @dataclass(frozen=True)
@@ -386,7 +395,7 @@ def refine_with_edges(
         x = _nelder_mead(cost_at(tau), x, step, params.coarse_iter, 1e-3, 1e-5).x
     fine = cost_at(params.truncate_px)
     res = _nelder_mead(fine, x, step, params.max_iter, 1e-3, 1e-5)
-    for _ in range(2):
+    for _ in range(params.restarts):
         again = _nelder_mead(fine, res.x, step * 0.5, params.max_iter, 1e-4, 1e-6)
         better = float(res.fun - again.fun)
         if again.fun < res.fun:

@@ -94,7 +94,8 @@ def raycast(pose: BoxPose, roi: Roi | None = None) -> tuple[np.ndarray, np.ndarr
         roi: (x0, y0, x1, y1) pixel window to cast (default: the whole image).
 
     Returns:
-        (points (H, W, 3) camera frame metres, NaN off the box; mask (H, W) uint8 3-class).
+        (points (H, W, 3) float32 camera frame metres, NaN off the box; mask (H, W) uint8
+        3-class).
     """
     w, h = pose.size
     x0, y0, x1, y1 = roi or (0, 0, w, h)
@@ -110,7 +111,9 @@ def raycast(pose: BoxPose, roi: Roi | None = None) -> tuple[np.ndarray, np.ndarr
         best = np.where(closer, t, best)
         outer = (dirs @ np.cross(a, b)) < 0 if name == "front" else np.zeros(u.shape, bool)
         label = np.where(closer, np.where(outer, FRONT, REST), label)
-    points = np.full((h, w, 3), np.nan)
+    # float32: a full-size float64 map alone costs a few tenths of a second to allocate, and
+    # its precision (1e-7 m at a metre) is far below the box's noise.
+    points = np.full((h, w, 3), np.nan, np.float32)
     mask = np.zeros((h, w), np.uint8)
     hit = np.isfinite(best)
     pts = np.where(hit[..., None], cam_dirs * best[..., None], np.nan)
@@ -146,8 +149,12 @@ class BoxGeometryPointMap:
         """
         mask = np.asarray(mask)
         # Refined on edges, the confidence rests on the edges, not on the silhouette's pitch
-        # profile: skip the profile (a sixth of the fit's time).
-        params = self.params if self.edges is None else replace(self.params, profile_iter=0)
+        # profile: skip the profile (a sixth of the fit's time), and the edges do the fine
+        # work: a rougher silhouette fit starts them.
+        params = self.params
+        if self.edges is not None:
+            params = replace(params, profile_iter=0, max_iter=self.edges.start_max_iter,
+                             restarts=self.edges.start_restarts)  # fmt: skip
         fit = fit_box(mask > 0, params, weight)
         silhouette_pitch = fit.pose.pitch_deg
         edge: dict[str, float] = {}
