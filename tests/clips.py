@@ -30,9 +30,11 @@ def make_clip(
     codec: str = "h264",
     times_s: Sequence[float] | None = None,
     frames: Sequence[np.ndarray] | None = None,
+    keyint: int | None = None,
 ) -> Path:
     """Encode a clip. ``times_s`` gives explicit (variable) frame timestamps; ``frames`` real
-    RGB frames to use (cycled) instead of the pattern."""
+    RGB frames to use (cycled) instead of the pattern; ``keyint`` (h264) a keyframe exactly
+    every that many frames (x264's default: at most every 250, and at scene cuts)."""
     encoder, _ = CODECS[codec]
     width, height = size
     if times_s is None:
@@ -50,6 +52,8 @@ def make_clip(
             stream.options = {"x265-params": "log-level=error:pools=1:frame-threads=1"}
         else:
             stream.options = {"threads": "1"}
+            if keyint is not None:
+                stream.options |= {"x264-params": f"keyint={keyint}:min-keyint={keyint}:scenecut=0"}
         for i, t in enumerate(times_s):
             rgb = frames[i % len(frames)] if frames is not None else pattern_frame(i, width, height)
             yuv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2YUV_I420)

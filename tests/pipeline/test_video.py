@@ -182,3 +182,34 @@ def test_max_side_shrinks_frames_by_the_reported_scale(clip: Path, tmp_path: Pat
     assert ys.mean() > 80 and xs.mean() < 60  # still upright: block bottom-left
     same = next(decode.iter_frames(clip, video.probe(clip), max_side=4000))
     assert same.scale == 1.0 and same.rgb.shape == (240, 320, 3)
+
+
+def test_calibration_frames_come_from_keyframes_when_there_are_enough(tmp_path: Path) -> None:
+    """Calibration's sampled frames are the keyframes nearest the sampled times (only those
+    decoded) when a phone-like stream has one every few frames; each is the right picture
+    (the pattern's grey level names its source frame)."""
+    from tests.clips import pattern_frame
+    from worker.pipeline.calibration.frames import SamplingParams, read_frames, sample_indices
+
+    path = make_clip(tmp_path / "gop.mp4", duration_s=12.0, fps=30.0, keyint=10)
+    info = video.probe(path)
+    got = read_frames(path, info, SamplingParams())
+    wanted = sample_indices(info.duration_s, SamplingParams())
+    assert len(got) >= 0.8 * len(wanted) and [k for k, _ in got] == sorted({k for k, _ in got})
+    for k, rgb in got:
+        source = round(k / 22 * 30 / 10) * 10  # a keyframe: every 10th source frame
+        assert abs(k / 22 - source / 30) <= 0.5 / 22
+        grey = float(pattern_frame(source, 320, 240)[200:, 200:].mean())
+        assert abs(float(rgb[200:, 200:].mean()) - grey) < 6
+        assert min(abs(k - w) for w in wanted) <= 0.2 * 22  # near a sampled time
+
+
+def test_calibration_frames_are_decoded_when_keyframes_are_rare(tmp_path: Path) -> None:
+    from worker.pipeline.calibration.frames import SamplingParams, read_frames, sample_indices
+
+    path = make_clip(tmp_path / "rare.mp4", duration_s=12.0, fps=30.0, keyint=250)
+    info = video.probe(path)
+    keyframes = decode.keyframes_near(path, info, [1.0, 5.0, 11.0])
+    assert [round(t, 2) for t, _ in keyframes] == [0.0, 8.33]  # frames 0 and 250
+    got = read_frames(path, info, SamplingParams())
+    assert len(got) == len(sample_indices(info.duration_s, SamplingParams()))  # every frame read

@@ -197,6 +197,58 @@ def iter_frames(
         container.close()
 
 
+def keyframes_near(
+    path: str | Path, info: MediaInfo, times_s: list[float]
+) -> list[tuple[float, np.ndarray]]:
+    """The keyframe nearest each of ``times_s`` (s from the first frame), distinct, in time
+    order, as (time s, (H, W, 3) uint8 RGB upright): only keyframes are decoded (FFmpeg skips
+    the rest), a small share of the work of decoding every frame. Calibration needs frames
+    spread over the recording, not particular ones.
+
+    Returns:
+        [] when the stream's frames carry no timestamps (they could not be placed), or nothing
+        decodes; the caller then decodes every frame.
+    """
+    wanted = sorted(times_s)
+    out: list[tuple[float, np.ndarray]] = []
+    container = open_container(Path(path))
+    try:
+        stream = _video_stream(container)
+        stream.codec_context.skip_frame = "NONKEY"
+        t0: float | None = None
+        prev: tuple[float, av.VideoFrame] | None = None
+        i = 0
+
+        def take(t: float, frame: av.VideoFrame) -> None:
+            if not out or out[-1][0] != t:
+                out.append((t, _to_rgb(frame, info.rotation_deg)))
+
+        for packet in container.demux(stream):
+            try:
+                frames = packet.decode()
+            except av.error.FFmpegError:
+                continue
+            for frame in frames:
+                if frame.time is None:
+                    return []
+                t0 = float(frame.time) if t0 is None else t0
+                t = float(frame.time) - t0
+                while i < len(wanted) and wanted[i] <= t:
+                    near_prev = prev is not None and wanted[i] - prev[0] < t - wanted[i]
+                    take(*(prev if near_prev and prev is not None else (t, frame)))
+                    i += 1
+                prev = (t, frame)
+            if i >= len(wanted):
+                break
+        if i < len(wanted) and prev is not None:
+            take(*prev)
+    except av.error.FFmpegError:
+        return []
+    finally:
+        container.close()
+    return out
+
+
 def _video_stream(container: av.container.InputContainer) -> av.video.VideoStream:
     stream = container.streams.video[0]
     stream.thread_type = "AUTO"

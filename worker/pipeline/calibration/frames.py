@@ -22,6 +22,8 @@ from worker.pipeline.video import TIMELINE_FPS
 IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg", ".bmp", ".webp", ".tif", ".tiff"})
 
 Frames = Sequence[tuple[int, np.ndarray]]  # (timeline index, (H, W, 3) uint8 RGB)
+# keyframes alone do when there are distinct ones for this share of the sampled times
+KEYFRAME_SHARE = 0.8
 
 
 @dataclass(frozen=True)
@@ -57,8 +59,9 @@ def read_frames(
 ) -> list[tuple[int, np.ndarray]]:
     """Decode the sampled frames of a recording.
 
-    Decodes once, front to back, keeping only the sampled frames (the stream is decoded at the
-    sampling rate through ``decode.iter_frames``).
+    The keyframes nearest the sampled times when the stream has enough of them (only those are
+    decoded: ``decode.keyframes_near``); otherwise decodes once, front to back, keeping only the
+    sampled frames (through ``decode.iter_frames`` at the sampling rate).
 
     Args:
         path: the recording.
@@ -69,6 +72,9 @@ def read_frames(
         At most ``sampling.max_frames`` (timeline index, (H, W, 3) uint8 RGB) pairs.
     """
     wanted = sample_indices(info.duration_s, sampling)
+    keyframes = decode.keyframes_near(path, info, [k / TIMELINE_FPS for k in wanted])
+    if len(keyframes) >= KEYFRAME_SHARE * len(wanted):  # phones: a keyframe every second or so
+        return [(round(t * TIMELINE_FPS), rgb) for t, rgb in keyframes[: sampling.max_frames]]
     step = max(1, round(TIMELINE_FPS * (info.duration_s / max(len(wanted), 1))))
     rate = TIMELINE_FPS / step
     vparams = video.VideoParams(fps=rate, min_duration_s=0.0, max_duration_s=max(
