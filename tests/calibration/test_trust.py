@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from worker.pipeline import artifacts
+from worker.pipeline import artifacts, video
 from worker.pipeline.analysis import UNCALIBRATED
 from worker.pipeline.calibration import calibrate_frames
 from worker.pipeline.calibration.automatic import box_trust, marker_trust, plausible
@@ -150,6 +150,18 @@ def test_no_bbt_box_nothing_trusted_nothing_applied(media_dir: Path, name: str) 
     cal = calibrate(media_dir / name)
     assert not cal.trusted and not applies(cal)
     assert str(cal.details.get("reason", "")).startswith("Not applied")
+
+
+@pytest.mark.media
+def test_a_marker_seen_once_has_no_spread(media_dir: Path) -> None:
+    """The thumbs-up clip's spurious "marker" is found in one frame: its frame-to-frame
+    spread is unknown (None), not a perfectly steady 0.0°."""
+    from worker.pipeline.calibration import calibrate_video
+
+    clip = media_dir / "upper_body_thumbs_up_720p.mp4"
+    cal = calibrate_video(clip, video.probe(clip), "marker")
+    assert cal.details["frames_found"] == 1 and cal.details["frame_pitch_spread_deg"] is None
+    assert not cal.trusted and "found in only 1 of" in cal.details["reason"]
 
 
 @pytest.mark.media

@@ -130,21 +130,22 @@ def box_trust(
 
 
 def marker_trust(
-    found: int, searched: int, spread_deg: float, ambiguity: float, pitch_deg: float,
+    found: int, searched: int, spread_deg: float | None, ambiguity: float, pitch_deg: float,
     roll_deg: float,
 ) -> list[str]:  # fmt: skip
     """Why a marker estimate is not trusted; [] when it is.
 
     Args:
         found: frames the marker was found in; searched: frames looked at.
-        spread_deg: spread (max − min) of the per-frame pitch, degrees.
+        spread_deg: spread (max − min) of the per-frame pitch, degrees; None from one frame
+            (then the found count decides).
         ambiguity: best / second-best PnP error (near 1 = two poses fit equally).
         pitch_deg, roll_deg: the estimate, degrees.
     """
     problems = []
     if found < MIN_KEPT_FRAMES or found < MIN_KEPT_FRAC * searched:
         problems.append(f"a marker was found in only {found} of {searched} frames")
-    if spread_deg > MARKER_MAX_SPREAD_DEG:
+    if spread_deg is not None and spread_deg > MARKER_MAX_SPREAD_DEG:
         problems.append(f"its pose changed by {spread_deg:.0f}° between frames")
     if ambiguity > MARKER_MAX_AMBIGUITY:
         problems.append("it is too small or too flat in the image for one clear pose")

@@ -179,7 +179,8 @@ def marker_method(frames: Frames, params: CalibrationParams, **options: Any) -> 
         np.linalg.norm(np.roll(res.corners_px, -1, axis=0) - res.corners_px, axis=1).mean()
     )
     confidence = round(marker_confidence(found, res.ambiguity, side), 3)
-    spread = float(np.ptp(res.frame_pitches_deg)) if res.frame_pitches_deg else 0.0
+    # a spread needs two frames: one frame is not "consistent", it is unknown (None)
+    spread = float(np.ptp(res.frame_pitches_deg)) if len(res.frame_pitches_deg) > 1 else None
     problems = marker_trust(len(res.frames_found), res.frames_searched, spread, res.ambiguity,
                             res.pitch_deg, res.roll_deg)  # fmt: skip
     details = {
@@ -191,7 +192,7 @@ def marker_method(frames: Frames, params: CalibrationParams, **options: Any) -> 
         "marker_side_px": round(side, 1),
         "reprojection_px": round(res.reprojection_px, 3),
         "pose_ambiguity": round(res.ambiguity, 3),
-        "frame_pitch_spread_deg": round(spread, 2),
+        "frame_pitch_spread_deg": None if spread is None else round(spread, 2),
         **overlay_details(res.pitch_deg, res.roll_deg, res.focal_px, (w, h)),
         "reason": verdict("marker", problems, confidence),
     }
