@@ -346,11 +346,8 @@ def filter_body(
     Returns:
         (T, 8, 3) filtered; NaN where not ``ok``.
     """
-    flat = body.reshape(len(body), -1)
-    if not params.slow_gate:
-        return smooth(flat, ok, fs, params).reshape(body.shape)
-    gates = slow_mod.body_gates(image, ok, fs, params)
-    return smooth(flat, ok, fs, params, gates=gates).reshape(body.shape)
+    gates = slow_mod.body_gates(image, ok, fs, params) if params.slow_gate else None
+    return smooth(body.reshape(len(body), -1), ok, fs, params, gates=gates).reshape(body.shape)
 
 
 def depth_doubts(
