@@ -23,7 +23,7 @@ from app.score_meaning import HealthyRange
 from app.services import artifact_cache as cache
 from app.services import healthy_sample, report_format, report_movement
 from app.services.results import active_reference, healthy_range, umap_figure
-from worker.pipeline.artifacts import ANGLES_CSV
+from worker.pipeline.artifacts import ANGLES_CSV, calibration_applied
 from worker.pipeline.kinematics import ANGLE_NAMES
 
 TRUNK = ANGLE_NAMES.index("trunk")
@@ -126,8 +126,7 @@ def _load_angles(row: RecRow) -> None:
         return
     row.quantiles = recording_quantiles(row.folder)
     summary = cache.summary(row.folder) or {}
-    cal = summary.get("calibration") or {}
-    if row.quantiles is not None and not cal.get("applied", cal.get("calibrated", False)):
+    if row.quantiles is not None and not calibration_applied(summary):
         # Uncalibrated: the trunk angle is measured from the camera's axes, not gravity's
         # vertical, so it is no "trunk flexion from vertical": shown as not known.
         row.quantiles = row.quantiles.copy()  # the cached array is shared

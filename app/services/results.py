@@ -25,7 +25,7 @@ from app.services.people import people_view
 from app.services.progress import is_stale
 from app.services.reference_cache import load_reference
 from app.services.scores import rescoring_against
-from worker.pipeline.artifacts import SUMMARY_JSON
+from worker.pipeline.artifacts import SUMMARY_JSON, calibration_applied
 from worker.pipeline.errors import InvalidReferenceError
 
 OVERLAYS_SHOWN = 6  # overlay previews on the page, spread over the recording
@@ -145,10 +145,12 @@ def recording_context(
             score.reference_set, [(f"recording #{recording.id}", recording.side or "", coords)]
         )
     table = cache.angle_table(folder) if summary else None
-    cal_block = (summary or {}).get("calibration") or {}
-    applied = bool(cal_block.get("applied", cal_block.get("calibrated", False)))
     angles_fig = (
-        figures.angle_series(table.times_s, table.values, table.valid, applied) if table else None
+        figures.angle_series(
+            table.times_s, table.values, table.valid, calibration_applied(summary or {})
+        )
+        if table
+        else None
     )
     return {
         "rec": recording,

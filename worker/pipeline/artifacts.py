@@ -21,7 +21,7 @@ import math
 import os
 import shutil
 import threading
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -214,6 +214,13 @@ def _calibration_block(cal: Calibration, angles: Angles) -> dict[str, Any]:
         "applied": applied,
         "reason": reason,
     }
+
+
+def calibration_applied(summary: Mapping[str, Any]) -> bool:
+    """Whether the calibration in summary.json (``_calibration_block``) was applied to the
+    angles; summaries from before ``applied`` existed say ``calibrated``."""
+    cal = summary.get("calibration") or {}
+    return bool(cal.get("applied", cal.get("calibrated", False)))
 
 
 def _filtering_block(angles: Angles) -> dict[str, Any]:
