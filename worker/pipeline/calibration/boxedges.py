@@ -39,58 +39,37 @@ _L, _W, _H = BOX_LENGTH_M / 2, BOX_WIDTH_M / 2, BOX_HEIGHT_M
 _F, _P = FLOOR_HEIGHT_M, PARTITION_HEIGHT_M
 _E = 0.002  # metres: a point just off its faces, on the side it is seen from
 
-# (start, end, offset) in box coordinates; the offset moves the visibility probe off the faces
-# the edge lies on (towards where it is seen from), so those faces do not hide it. An x offset
-# of NaN means "towards the camera's side of the partition".
-_EDGES = np.array([
+# (name, start, end, offset) in box coordinates; the offset moves the visibility probe off the
+# faces the edge lies on (towards where it is seen from), so those faces do not hide it. An x
+# offset of NaN means "towards the camera's side of the partition".
+_EDGE_TABLE = (
     # outer: rim, front bottom, the vertical corners, the side walls' feet
-    [(-_L, _H, -_W), (_L, _H, -_W), (0, _E, -_E)],     # front rim
-    [(-_L, _H, _W), (_L, _H, _W), (0, _E, 0)],         # back rim
-    [(-_L, _H, -_W), (-_L, _H, _W), (0, _E, 0)],       # left rim
-    [(_L, _H, -_W), (_L, _H, _W), (0, _E, 0)],         # right rim
-    [(-_L, 0, -_W), (_L, 0, -_W), (0, _E, -_E)],       # front bottom
-    [(-_L, 0, -_W), (-_L, 0, _W), (-_E, _E, 0)],       # left bottom (outside)
-    [(_L, 0, -_W), (_L, 0, _W), (_E, _E, 0)],          # right bottom (outside)
-    [(-_L, 0, -_W), (-_L, _H, -_W), (-_E, 0, -_E)],    # front-left corner
-    [(_L, 0, -_W), (_L, _H, -_W), (_E, 0, -_E)],       # front-right corner
-    [(-_L, 0, _W), (-_L, _H, _W), (-_E, 0, _E)],       # back-left corner (outside)
-    [(_L, 0, _W), (_L, _H, _W), (_E, 0, _E)],          # back-right corner (outside)
+    ("front rim", (-_L, _H, -_W), (_L, _H, -_W), (0, _E, -_E)),
+    ("back rim", (-_L, _H, _W), (_L, _H, _W), (0, _E, 0)),
+    ("left rim", (-_L, _H, -_W), (-_L, _H, _W), (0, _E, 0)),
+    ("right rim", (_L, _H, -_W), (_L, _H, _W), (0, _E, 0)),
+    ("front bottom", (-_L, 0, -_W), (_L, 0, -_W), (0, _E, -_E)),
+    ("left bottom (outside)", (-_L, 0, -_W), (-_L, 0, _W), (-_E, _E, 0)),
+    ("right bottom (outside)", (_L, 0, -_W), (_L, 0, _W), (_E, _E, 0)),
+    ("front-left corner", (-_L, 0, -_W), (-_L, _H, -_W), (-_E, 0, -_E)),
+    ("front-right corner", (_L, 0, -_W), (_L, _H, -_W), (_E, 0, -_E)),
+    ("back-left corner (outside)", (-_L, 0, _W), (-_L, _H, _W), (-_E, 0, _E)),
+    ("back-right corner (outside)", (_L, 0, _W), (_L, _H, _W), (_E, 0, _E)),
     # inside: the floor's edges, the back corners, the partition
-    [(-_L, _F, _W), (_L, _F, _W), (0, _E, -_E)],       # floor - back wall
-    [(-_L, _F, -_W), (-_L, _F, _W), (_E, _E, 0)],      # floor - left wall
-    [(_L, _F, -_W), (_L, _F, _W), (-_E, _E, 0)],       # floor - right wall
-    [(-_L, _F, -_W), (_L, _F, -_W), (0, _E, _E)],      # floor - front wall
-    [(-_L, _F, _W), (-_L, _H, _W), (_E, 0, -_E)],      # back-left corner (inside)
-    [(_L, _F, _W), (_L, _H, _W), (-_E, 0, -_E)],       # back-right corner (inside)
-    [(0, _P, -_W), (0, _P, _W), (0, _E, 0)],           # partition top
-    [(0, _H, -_W), (0, _P, -_W), (np.nan, 0, -_E)],    # partition front, above the rim
-    [(0, _F, _W), (0, _P, _W), (np.nan, 0, -_E)],      # partition back
-    [(0, _F, -_W), (0, _F, _W), (np.nan, _E, 0)],      # partition foot
-], float)  # fmt: skip
-EDGE_NAMES = (
-    "front rim",
-    "back rim",
-    "left rim",
-    "right rim",
-    "front bottom",
-    "left bottom (outside)",
-    "right bottom (outside)",
-    "front-left corner",
-    "front-right corner",
-    "back-left corner (outside)",
-    "back-right corner (outside)",
-    "floor - back wall",
-    "floor - left wall",
-    "floor - right wall",
-    "floor - front wall",
-    "back-left corner (inside)",
-    "back-right corner (inside)",
-    "partition top",
-    "partition front, above the rim",
-    "partition back",
-    "partition foot",
-)
-FIRST_INNER = 11  # EDGE_NAMES from here on are inside the box
+    ("floor - back wall", (-_L, _F, _W), (_L, _F, _W), (0, _E, -_E)),
+    ("floor - left wall", (-_L, _F, -_W), (-_L, _F, _W), (_E, _E, 0)),
+    ("floor - right wall", (_L, _F, -_W), (_L, _F, _W), (-_E, _E, 0)),
+    ("floor - front wall", (-_L, _F, -_W), (_L, _F, -_W), (0, _E, _E)),
+    ("back-left corner (inside)", (-_L, _F, _W), (-_L, _H, _W), (_E, 0, -_E)),
+    ("back-right corner (inside)", (_L, _F, _W), (_L, _H, _W), (-_E, 0, -_E)),
+    ("partition top", (0, _P, -_W), (0, _P, _W), (0, _E, 0)),
+    ("partition front, above the rim", (0, _H, -_W), (0, _P, -_W), (np.nan, 0, -_E)),
+    ("partition back", (0, _F, _W), (0, _P, _W), (np.nan, 0, -_E)),
+    ("partition foot", (0, _F, -_W), (0, _F, _W), (np.nan, _E, 0)),
+)  # fmt: skip
+EDGE_NAMES = tuple(name for name, *_ in _EDGE_TABLE)
+_EDGES = np.array([ends for _, *ends in _EDGE_TABLE], float)
+FIRST_INNER = EDGE_NAMES.index("floor - back wall")  # from here on, edges inside the box
 
 
 @dataclass(frozen=True)
@@ -120,7 +99,8 @@ class EdgeFitParams:
         start_max_iter, start_restarts: the silhouette fit that starts the refinement runs
             with these (``BoxFitParams.max_iter``, ``restarts``): the edges do the fine work,
             so a rough start is enough and much cheaper. Measured on seeds 100000-100039:
-            coverage kept; a coarser start (``work_px`` 150, or 100 scout iterations) and
+            one scene fewer trusted at 0.5 (22/40), as many with the spread rule (24/40),
+            p95 error 2.60 -> 2.00°; a coarser start (``work_px`` 150, or 100 scout iterations) and
             fewer edge iterations (300, coarse 120) lost coverage or accuracy.
 
     Tried on the tuning scenes and not kept: starts at ±8° of pitch (fixed three scenes,
