@@ -4,7 +4,10 @@ occlusion, before/after, on the tuned clips and on held-out clips no tuning saw.
 Clips are built from ../shared/media (see tests/pipeline/people_clips.py); the known answers are
 the patient analysed alone, pasted the same way. Prints tables; asserts nothing.
 
-    .venv/bin/python bench/bench_people.py
+    .venv/bin/python bench/bench_people.py [--occlusion] [--held-out]
+
+``--occlusion``: only the occlusion table; ``--held-out``: also the held-out set H2 (see
+``held_out_rows``; it was measured once, on 2026-12-15, and is no longer held out after that).
 """
 
 from __future__ import annotations
@@ -23,9 +26,9 @@ sys.path.insert(0, str(ROOT))
 os.environ.setdefault("GLOG_minloglevel", "2")
 
 from tests.pipeline import people_clips as pc  # noqa: E402
-from worker.pipeline import analysis, video  # noqa: E402
+from worker.pipeline import analysis, kinematics, video  # noqa: E402
 from worker.pipeline.errors import PoseError  # noqa: E402
-from worker.pipeline.pose.base import BODY_INDEX, PoseSequence  # noqa: E402
+from worker.pipeline.pose.base import BODY_INDEX, Hand, PoseSequence  # noqa: E402
 
 MEDIA = ROOT.parent / "shared" / "media"
 FPS = 15.0
@@ -109,16 +112,42 @@ def tracked(pose: PoseSequence) -> float:
     return float(((pose.hand_score >= 0.5) & (pose.body_visibility[:, arm] >= 0.5).all(1)).mean())
 
 
-def occlusion_rows(label: str, frames: list[np.ndarray], fps: float, tmp: Path) -> list[list[str]]:
+def in_image(pose: PoseSequence) -> np.ndarray:
+    """(T,) bool: the tested elbow and wrist lie inside the image (a model places a joint
+    beyond the frame's edge from its prior: nobody sees it there)."""
+    w, h = pose.image_size
+    pts = pose.body_image[:, [BODY_INDEX[f"{pose.hand}_{j}"] for j in ("elbow", "wrist")]]
+    return ((pts >= 0) & (pts < np.array([w, h]))).all(axis=(1, 2))
+
+
+def _seen_valid(a: kinematics.Angles, seen: np.ndarray) -> str:
+    return f"{a.valid[seen].mean():.2f}" if seen.any() else "-"
+
+
+def occlusion_rows(
+    label: str,
+    frames: list[np.ndarray],
+    fps: float,
+    tmp: Path,
+    hand: Hand = "right",
+    extra: tuple[tuple[str, str, tuple[int, int, int]], ...] = (),
+) -> list[list[str]]:
+    """Table rows of one clip: clean, then each occluder (``extra``: (name, occluder whose
+    geometry it takes, colour))."""
     vp = video.VideoParams(fps=fps, min_duration_s=1.0)
     after = analysis.AnalysisParams(video=vp)
     before = analysis.AnalysisParams(video=vp, people=False, max_hand_gap_frames=0,
                                      backend_options=BEFORE.backend_options)  # fmt: skip
-    clean = analysis.analyze(pc.write(tmp / "clean.mp4", frames, fps), "right", after)
+    clean = analysis.analyze(pc.write(tmp / "clean.mp4", frames, fps), hand, after)
     spec = pc.occluders(clean.pose)
+    for name, like, colour in extra:
+        spec[name] = (*spec[like][:4], colour)
     h = pc.nearest_filled(clean.pose.hand_image)
     size = float(np.median(np.linalg.norm(h[:, 9] - h[:, 0], axis=1)))  # palm, px
-    rows = [[f"{label} clean", f"{tracked(clean.pose):.2f}", f"{clean.angles.valid.mean():.2f}"]]
+    arm_in = in_image(clean.pose)
+    rows = [[f"{label} clean", f"{tracked(clean.pose):.2f}", f"{clean.angles.valid.mean():.2f}",
+             f"elbow+wrist in the image on {(arm_in & clean.angles.valid).sum()} of "
+             f"{clean.angles.valid.sum()} valid frames"]]  # fmt: skip
     for name, (centres, along, length, width, colour) in spec.items():
         occ = pc.band(frames, centres, along, length, width, colour)
         # The denominator, explicit: frames the clean clip measures and on which the occluder,
@@ -129,28 +158,35 @@ def occlusion_rows(label: str, frames: list[np.ndarray], fps: float, tmp: Path) 
         row = [f"{label} {name}"]
         for params in (before, after):
             try:
-                r = analysis.analyze(clip, "right", params)
+                r = analysis.analyze(clip, hand, params)
             except PoseError:  # "never tracked together": nothing valid
                 row += ["0.00", "0.00 (no track)"]
                 continue
             row += [f"{tracked(r.pose):.2f}", f"{r.angles.valid.mean():.2f}"]
-        row.append(f"{r.angles.valid[seen].mean():.2f} of {seen.sum()}")
+        row.append(f"{_seen_valid(r.angles, seen)} of {seen.sum()}")
+        row.append(f"{_seen_valid(r.angles, seen & arm_in)} of {(seen & arm_in).sum()}")
         both = r.angles.valid & clean.angles.valid
         d = np.abs(r.angles.values - clean.angles.values)
         # Same 2D reading of the hand as on the clean clip (mean keypoint distance under half
         # a palm): a difference there is the occluder changing the model's 3D hand.
         dist = np.linalg.norm(r.pose.hand_image - clean.pose.hand_image, axis=2).mean(1)
         same = dist < 0.5 * size
-        row.append(f"{np.median(d[both]):.1f} (n={both.sum()})")
-        for m in (both & same, both & ~same):
+        for m in (both, both & same, both & ~same):
             row.append(f"{np.median(d[m]):.1f} (n={m.sum()})" if m.any() else "-")
         rows.append(row)
     return rows
 
 
-def main() -> None:
-    if not MEDIA.is_dir():
-        sys.exit(f"media folder not found at {MEDIA}")
+def print_rows(rows: list[list[str]]) -> None:
+    for r in rows:
+        if len(r) == 4:
+            print(f"{r[0]:<34}{'':>19}{r[1] + ' / ' + r[2]:>17}   {r[3]}")
+        else:
+            print(f"{r[0]:<34}{r[1] + ' / ' + r[2]:>19}{r[3] + ' / ' + r[4]:>17}{r[5]:>12}"
+                  f"{r[6]:>12}{r[7]:>13}{r[8]:>13}{r[9]:>13}")  # fmt: skip
+
+
+def composites() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="bbt-people-"))
     src = pc.read_frames(MEDIA / "upper_body_thumbs_up_720p.mp4", FPS, 3.0, 1.0)
     print("Composite (two real people, 960x540, 3 s at 15 fps); per run: frames with a body,")
@@ -162,29 +198,50 @@ def main() -> None:
     for name in COMPOSITES:
         r = composite_row(name, src, tmp)
         print(f"{r[0]:<14}{r[1]:>14}{r[2]:>11}{r[3]:>7}{r[4]:>14}{r[5]:>11}{r[6]:>7}   {r[7]}")
+
+
+def occlusion(held_out: bool) -> None:
+    tmp = Path(tempfile.mkdtemp(prefix="bbt-people-"))
     print("\nOcclusion: tracked = hand measured and arm seen; valid = after kinematics (all")
     print("frames); seen = valid after on the frames the clean clip measures where the occluder")
-    print("leaves every finger in view; angles = median |after - clean| degrees on frames valid")
-    print("in both: all, then split by whether the hand's 2D reading stayed the clean one's\n")
-    print(f"{'clip':<24}{'tracked/valid before':>21}{'tracked/valid after':>20}{'seen':>11}"
-          f"{'angles':>14}{'same 2D':>13}{'other 2D':>13}")  # fmt: skip
+    print("leaves every finger in view; +arm = the same on those of them whose clean elbow and")
+    print("wrist lie inside the image (a joint beyond the edge is the model's guess); angles =")
+    print("median |after - clean| degrees on frames valid in both: all, then by whether the")
+    print("hand's 2D reading stayed the clean one's\n")
+    print(f"{'clip':<34}{'tracked/valid before':>19}{'after':>17}{'seen':>12}{'+arm':>12}"
+          f"{'angles':>13}{'same 2D':>13}{'other 2D':>13}")  # fmt: skip
     seated = pc.read_frames(MEDIA / "seated_reach_grasp_cube_aruco.mp4", 10.0, 5.5)
     seated = [cv2.resize(f, (520, 476), interpolation=cv2.INTER_CUBIC) for f in seated]
     thumbs = pc.read_frames(MEDIA / "upper_body_thumbs_up_720p.mp4", 22.0, 3.0, 1.0)
     thumbs = [cv2.resize(f, (960, 540), interpolation=cv2.INTER_AREA) for f in thumbs]
-    # A second held-out set, made after the tuning of issue 10's hand track was done: the same
-    # clip's later segment (4.5-7.5 s), which no tuning and no earlier measurement saw.
+    # Looked at after the hand track's tuning (the held-out of that work), tuned on since.
     fresh = pc.read_frames(MEDIA / "upper_body_thumbs_up_720p.mp4", 22.0, 3.0, 4.5)
     fresh = [cv2.resize(f, (960, 540), interpolation=cv2.INTER_AREA) for f in fresh]
     for label, frames, fps in (("seated (tuned)", seated, 10.0),
-                               ("thumbs (held out)", thumbs, 22.0),
-                               ("thumbs fresh (held out)", fresh, 22.0)):  # fmt: skip
-        for r in occlusion_rows(label, frames, fps, tmp):
-            if len(r) == 3:
-                print(f"{r[0]:<24}{'':>21}{r[1] + ' / ' + r[2]:>20}")
-            else:
-                print(f"{r[0]:<24}{r[1] + ' / ' + r[2]:>21}{r[3] + ' / ' + r[4]:>20}{r[5]:>11}"
-                      f"{r[6]:>14}{r[7]:>13}{r[8]:>13}")  # fmt: skip
+                               ("thumbs 1-4 (tuned)", thumbs, 22.0),
+                               ("thumbs 4.5-7.5 (tuned)", fresh, 22.0)):  # fmt: skip
+        print_rows(occlusion_rows(label, frames, fps, tmp))
+    if held_out:
+        print_rows(held_out_rows(tmp))
+
+
+def held_out_rows(tmp: Path) -> list[list[str]]:
+    """H2, defined before issue 10's last occlusion work and measured once after it: the
+    thumbs clip 2.0-7.5 s mirrored, full 1280x720, 15 fps, the left hand tested (the media
+    folder holds no other clip where the pose finds an arm), plus a light-coloured brace."""
+    frames = pc.read_frames(MEDIA / "upper_body_thumbs_up_720p.mp4", 15.0, 5.5, 2.0)
+    frames = [np.ascontiguousarray(cv2.flip(f, 1)) for f in frames]
+    extra = (("brace light", "brace", (215, 200, 175)),)
+    return occlusion_rows("H2 mirrored (held out)", frames, 15.0, tmp, "left", extra)
+
+
+def main() -> None:
+    if not MEDIA.is_dir():
+        sys.exit(f"media folder not found at {MEDIA}")
+    args = set(sys.argv[1:])
+    if "--occlusion" not in args:
+        composites()
+    occlusion("--held-out" in args)
 
 
 if __name__ == "__main__":

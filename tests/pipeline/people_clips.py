@@ -221,12 +221,13 @@ Occluder = tuple[np.ndarray, np.ndarray, float, float, tuple[int, int, int]]
 
 
 def occluders(pose: PoseSequence) -> dict[str, Occluder]:
-    """Where to paste each occluder on a clip, from the clean clip's ``pose`` (right hand):
-    "brace", a dark band over the forearm just above the wrist; "bar", a box wall across the
-    fingers; "block", a red block in the grasp. Frames without keypoints use the nearest ones."""
+    """Where to paste each occluder on a clip, from the clean clip's ``pose`` (its tested
+    hand): "brace", a dark band over the forearm just above the wrist; "bar", a box wall across
+    the fingers; "block", a red block in the grasp. Frames without keypoints use the nearest
+    ones."""
     body, hand = pose.body_image, nearest_filled(pose.hand_image)
-    wrist = nearest_filled(body[:, BODY_INDEX["right_wrist"]])
-    fore = wrist - nearest_filled(body[:, BODY_INDEX["right_elbow"]])
+    wrist = nearest_filled(body[:, BODY_INDEX[f"{pose.hand}_wrist"]])
+    fore = wrist - nearest_filled(body[:, BODY_INDEX[f"{pose.hand}_elbow"]])
     shoulders = float(np.nanmedian(np.linalg.norm(body[:, 0] - body[:, 1], axis=1)))
     palm = hand[:, 9] - hand[:, 0]
     size = float(np.median(np.linalg.norm(palm, axis=1)))
