@@ -96,3 +96,28 @@ def test_a_slow_frame_rate_is_said() -> None:
     for fps in (20.0, 25.0, 30.0, 60.0, 0.0):  # at or near the timeline, or unknown: nothing
         assert frame_rate_warning(MediaInfo("mp4", "h264", 1920, 1080, fps, 5.8, 0, 1),
                                   VideoParams()) is None  # fmt: skip
+
+
+def test_an_arm_beyond_the_picture_is_said() -> None:
+    from dataclasses import replace
+
+    from worker.pipeline.analysis import arm_outside_warning
+    from worker.pipeline.pose.base import BODY_INDEX
+
+    rng = np.random.default_rng(3)
+    pose = camera_sequence([random_angles(rng) for _ in range(20)], pitch_deg=20.0)
+    image = np.tile(np.array([960.0, 540.0]), (len(pose), 8, 1))  # every joint mid-picture
+    angles = compute_angles(pose, 20.0)
+    assert angles.valid.all()
+    elbow = BODY_INDEX[f"{pose.hand}_elbow"]
+    assert arm_outside_warning(replace(pose, body_image=image), angles) is None
+    below = image.copy()
+    below[:, elbow] = (900.0, 1130.0)  # 50 px under the bottom edge of 1920x1080
+    line = arm_outside_warning(replace(pose, body_image=below), angles)
+    assert line is not None and line.startswith(f"On 100% of the measured frames the {pose.hand}")
+    few = image.copy()
+    few[:3, elbow] = (900.0, 1130.0)  # 3 of 20 frames (15 %): reaching out of view, no warning
+    assert arm_outside_warning(replace(pose, body_image=few), angles) is None
+    # Only valid frames count: the same 3 frames are all of the valid ones -> said.
+    some = replace(angles, valid=np.arange(len(pose)) < 3)
+    assert arm_outside_warning(replace(pose, body_image=few), some) is not None

@@ -73,6 +73,8 @@ def test_real_clip_is_tracked_with_anatomical_angles(thumbs_up: analysis.Analysi
     assert np.median(fingers) > 45
     assert not a.calibrated
     assert any("Uncalibrated" in w for w in thumbs_up.warnings)
+    # Its right elbow lies below the bottom edge: the arm angles are said to be guesses.
+    assert any("right elbow or wrist is outside the picture" in w for w in thumbs_up.warnings)
 
 
 def test_concurrent_models_match_a_plain_sequential_run(
@@ -92,6 +94,7 @@ def test_seated_reach_grasp_clip(media_dir: Path) -> None:
     assert_anatomical(a.values[a.valid])
     elbow = a.values[a.valid, ANGLE_NAMES.index("elbow")]
     assert elbow.max() - elbow.min() > 10  # the arm really reaches
+    assert not any("outside the picture" in w for w in result.warnings)  # the arm in view
 
 
 def test_wrong_hand_is_noticed(media_dir: Path) -> None:

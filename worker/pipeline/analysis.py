@@ -329,6 +329,38 @@ def frame_rate_warning(info: video.MediaInfo, video_params: video.VideoParams) -
     )
 
 
+# Above this share of the measured frames with the elbow or wrist beyond the picture's edge,
+# the arm angles are mostly the pose model's prior (~a fifth: a few such frames are reaching).
+ARM_OUTSIDE_SHARE = 0.2
+
+
+def arm_outside_warning(pose: PoseSequence, angles: Angles) -> str | None:
+    """A warning when, on many valid frames, the tested elbow or wrist lies outside the image.
+
+    A single-person model places a joint beyond the frame's edge from its prior (with a
+    visibility that can pass the threshold): nobody saw it there, so the elbow, wrist and
+    shoulder angles on those frames are the model's guess. Measured on ../shared/media's
+    thumbs-up clip: the elbow 30-64 px below the bottom edge on every valid frame of 4.5-7.5 s.
+
+    Args:
+        pose: image keypoints (T, 8, 2) px and ``image_size``; angles: its ``valid`` (T,).
+    """
+    w, h = pose.image_size
+    joints = [BODY_INDEX[f"{pose.hand}_{j}"] for j in ("elbow", "wrist")]
+    pts = pose.body_image[angles.valid][:, joints]
+    if not len(pts) or w <= 0 or h <= 0:
+        return None
+    outside = ~((pts >= 0) & (pts < np.array([w, h]))).all(axis=(1, 2))
+    share = float(outside.mean())
+    if share <= ARM_OUTSIDE_SHARE:
+        return None
+    return (
+        f"On {share:.0%} of the measured frames the {pose.hand} elbow or wrist is outside the "
+        "picture: the pose model guessed where it is, so the elbow, wrist and shoulder angles "
+        "there are estimates, not measurements. Frame the whole arm, elbow included."
+    )
+
+
 def collect_warnings(
     pose: PoseSequence,
     angles: Angles,
@@ -354,6 +386,9 @@ def collect_warnings(
     wrong = wrong_hand_suspected(pose)
     if wrong:
         warnings.append(wrong)
+    outside = arm_outside_warning(pose, angles)
+    if outside:
+        warnings.append(outside)
     return warnings
 
 
