@@ -11,15 +11,18 @@ coverage (trusted / all), median and max |pitch error| and box-mask IoU among th
 
 Each scene also falls in one failure bucket (``bucket``), printed per set and split by table
 (a wooden table — one inside the wood-colour segmenter's band — or another): no box found,
-bad mask (the voted segmentation's IoU with the true mask < 0.85), fit wrong (|pitch error|
-> 3° on a good mask), right but untrusted, trusted (and trusted but wrong).
+bad mask (the voted segmentation's IoU with the true mask < 0.85; the default segmenter, with
+its learned-mask fallback), fit wrong (|pitch error| > 3° on a good mask), right but untrusted,
+trusted (and trusted but wrong). ``--tune-from`` / ``--tune`` pick any tuning seeds (0-199 have
+been used; never 100000+), so a long tuning set can run as two processes.
 
     .venv/bin/python bench/bench_calibration_trust.py [--tune 80] [--held-out 40] [--frames 6]
         [--held-out-start 100000] [--no-edges] [--jsonl rows.jsonl]
 
-``--held-out-start`` picks another held-out block (seeds 100000-100039 have been looked at in
-earlier sessions; 100040-100119 is the fresh one); ``--no-edges`` switches the box fit's edge
-refinement off (the silhouette fit alone, as before ``boxedges``).
+``--held-out-start`` picks another held-out block (seeds 100000-100119 have been looked at in
+earlier sessions, 100040-100119 twice; 100120-100199 once, with the learned-mask fallback and
+the pitch-dependent support ramp; 100200 on are fresh); ``--no-edges`` switches the box fit's
+edge refinement off (the silhouette fit alone, as before ``boxedges``).
 """
 
 from __future__ import annotations

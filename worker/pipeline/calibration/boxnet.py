@@ -79,14 +79,15 @@ def _loaded() -> Any:
     return net
 
 
-def box_probability(rgb: np.ndarray) -> np.ndarray:
+def box_probability(rgb: np.ndarray, size: tuple[int, int] | None = None) -> np.ndarray:
     """The shipped net's box probability for one frame.
 
     Args:
         rgb: (H, W, 3) uint8 RGB.
+        size: (width, height) of the map returned; None = the frame's own size.
 
     Returns:
-        (H, W) float32 in [0, 1].
+        (H, W) float32 in [0, 1] (or ``size``'s height and width).
 
     Raises:
         ValueError: ``rgb`` is not (H, W, 3).
@@ -107,12 +108,16 @@ def box_probability(rgb: np.ndarray) -> np.ndarray:
     finally:
         torch.set_num_threads(threads)
     prob = 1.0 / (1.0 + np.exp(-logits))
-    return cv2.resize(prob, (rgb.shape[1], rgb.shape[0]), interpolation=cv2.INTER_LINEAR)
+    return cv2.resize(prob, size or (rgb.shape[1], rgb.shape[0]), interpolation=cv2.INTER_LINEAR)
 
 
 # Chosen on the tuning scenes: at 0.5 the mask comes out 3-5 % too large (the net is trained at
 # 128 px and its edges are soft); at 0.7 its area matches the box's.
 THRESHOLD = 0.7
+# The mask is thresholded and cleaned at most at this long side, then scaled up: the net's
+# detail (128 px) is far below it, and at 1080p the full-size clean-up cost four times the net
+# (about 40 ms a frame, now run on every frame: ``wood.prefer_learned``).
+MASK_LONG_PX = 640
 
 
 def segment_box_net(rgb: np.ndarray, threshold: float = THRESHOLD) -> np.ndarray:
@@ -128,13 +133,18 @@ def segment_box_net(rgb: np.ndarray, threshold: float = THRESHOLD) -> np.ndarray
     from worker.pipeline.calibration.masks import REST
     from worker.pipeline.calibration.wood import fill_holes
 
-    m = (box_probability(rgb) >= threshold).astype(np.uint8) * 255
+    h, w = np.shape(rgb)[:2]
+    s = min(1.0, MASK_LONG_PX / max(h, w))
+    work = (max(1, round(w * s)), max(1, round(h * s)))
+    m = (box_probability(rgb, work) >= threshold).astype(np.uint8) * 255
     n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
     if n <= 1:
-        return np.zeros(m.shape, np.uint8)
+        return np.zeros((h, w), np.uint8)
     best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    m = fill_holes(np.where(lab == best, 255, 0).astype(np.uint8))
-    return np.where(m > 0, REST, 0).astype(np.uint8)
+    filled = fill_holes(np.where(lab == best, 255, 0).astype(np.uint8))
+    if work != (w, h):
+        filled = np.asarray(cv2.resize(filled, (w, h), interpolation=cv2.INTER_NEAREST))
+    return np.where(filled > 0, REST, 0).astype(np.uint8)
 
 
 class BoxNetSegmenter:

@@ -4,8 +4,10 @@ What a clinic's plain wooden BBT box looks like: a hue/saturation band that adap
 camera's colour cast, the most saturated component in it, holes filled. It labels box pixels
 REST (2); the front face (1) comes from the fitted box model (``pointmap``). On a wooden table
 the band takes the table with the box (a component that covers much of the frame or runs
-along its edges): there the learned mask (``boxnet``) is used instead. Registered as the
-``wood_color`` segmenter (``masks.create_segmenter``).
+along its edges): there the learned mask (``boxnet``) is used instead. The learned mask also
+wins where it finds a box and the colour mask disagrees with it (a wood-coloured carton beside
+the box taken instead of it or merged with it, a dark or shaded box broken into pieces).
+Registered as the ``wood_color`` segmenter (``masks.create_segmenter``).
 """
 
 from __future__ import annotations
@@ -32,7 +34,9 @@ class WoodColorParams:
         open_px, close_px: morphological opening / closing kernel at work size.
         table_area_frac, table_edges: a colour mask covering more than this fraction of the
             frame, or touching at least this many of its four edges, is taken for a table.
-        learned_fallback: use ``boxnet``'s mask where the colour mask looks like a table.
+        learned_fallback: use ``boxnet``'s mask where the colour mask looks like a table, or
+            where the net finds a box (at least ``learned_min_area_frac`` of the frame) that the
+            colour mask overlaps with an IoU below ``learned_agreement``.
     """
 
     hue: tuple[int, int] = (6, 30)
@@ -45,6 +49,12 @@ class WoodColorParams:
     table_area_frac: float = 0.5
     table_edges: int = 3
     learned_fallback: bool = True
+    # Chosen on tuning scenes 0-79 of ``scenes.WIDE`` (160 frames): the net's mask alone had
+    # IoU >= 0.85 with the true box on every frame, the colour mask on 136; switching to the
+    # net below 0.85 agreement left none under 0.85 and made no frame worse than the colour
+    # mask by more than 0.02 (0.90 did, on 2).
+    learned_agreement: float = 0.85
+    learned_min_area_frac: float = 0.002
 
 
 class WoodColorSegmenter:
@@ -61,11 +71,12 @@ class WoodColorSegmenter:
     def segment(self, rgb: np.ndarray) -> np.ndarray:
         """(H, W, 3) uint8 RGB -> (H, W) uint8 in {0, 2}."""
         mask = segment_wood(rgb, self.params)
-        if self.params.learned_fallback and looks_like_table(mask > 0, self.params):
-            from worker.pipeline.calibration.boxnet import segment_box_net
+        if not self.params.learned_fallback:
+            return mask
+        from worker.pipeline.calibration.boxnet import segment_box_net
 
-            return segment_box_net(rgb)
-        return mask
+        learned = segment_box_net(rgb)
+        return learned if prefer_learned(mask > 0, learned > 0, self.params) else mask
 
 
 def in_wood_band(rgb: tuple[float, float, float], params: WoodColorParams) -> bool:
@@ -83,6 +94,24 @@ def looks_like_table(box: np.ndarray, params: WoodColorParams) -> bool:
         return True
     edges = (box[0], box[-1], box[:, 0], box[:, -1])
     return sum(bool(e.mean() > 0.05) for e in edges) >= params.table_edges
+
+
+def prefer_learned(colour: np.ndarray, learned: np.ndarray, params: WoodColorParams) -> bool:
+    """Whether the learned mask replaces the colour mask of a frame: the colour mask looks like
+    a table, or the net found a box (a closed carton it does not take for one: then the colour
+    mask stands) and the two masks disagree.
+
+    Args:
+        colour, learned: (H, W) bool masks of the colour prior and of ``boxnet``.
+        params: the table test and the agreement threshold.
+    """
+    if looks_like_table(colour, params):
+        return True
+    if learned.mean() < params.learned_min_area_frac:
+        return False
+    union = np.count_nonzero(colour | learned)
+    agreement = np.count_nonzero(colour & learned) / union if union else 0.0
+    return agreement < params.learned_agreement
 
 
 def segment_wood(rgb: np.ndarray, params: WoodColorParams) -> np.ndarray:
