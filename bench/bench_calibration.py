@@ -7,12 +7,17 @@ decode.iter_frames),
 and times the pose backend on a sample of the same frames, scaled to the whole recording.
 
     .venv/bin/python bench/bench_calibration.py [--seconds 60] [--pose-frames 30] [--seed 5]
+        [--repeat 1]
+
+``--repeat`` times the calibration stage that many times and reports the fastest (the shared
+machines' load makes a single timing noisy); the load average is printed beside the ratio.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -54,15 +59,20 @@ def main() -> None:
     ap.add_argument("--pose-frames", type=int, default=30)
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--backend", default="mediapipe")
+    ap.add_argument("--repeat", type=int, default=1, help="time the calibration this many times")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     with tempfile.TemporaryDirectory() as tmp:
         clip = Path(tmp) / "bbt_1080p.mp4"
         pitch, roll = make_clip(clip, args.seconds, args.seed)
         info = video.probe(clip)
-        t0 = time.perf_counter()
-        cal = calibrate(clip, info)
-        calib_s = time.perf_counter() - t0
+        load = os.getloadavg()[0]
+        runs = []
+        for _ in range(max(1, args.repeat)):
+            t0 = time.perf_counter()
+            cal = calibrate(clip, info)
+            runs.append(time.perf_counter() - t0)
+        calib_s = min(runs)
         # The box method alone, with and without its edge refinement (``boxedges``).
         t0 = time.perf_counter()
         box = calibrate_video(clip, info, "auto")
@@ -108,13 +118,18 @@ def main() -> None:
         ("estimated pitch / roll (deg)", f"{cal.pitch_deg:.2f} / {cal.roll_deg:.2f}"),
         ("method / confidence / trusted", f"{cal.method} / {cal.confidence:.2f} / {cal.trusted}"),
         ("calibration frames used", str(cal.details.get("frames_used"))),
-        ("calibration s (decode + masks + fit)", f"{calib_s:.2f}"),
+        (
+            "calibration s (decode + masks + fit)",
+            f"{calib_s:.2f}"
+            + (f"  (fastest of {', '.join(f'{r:.2f}' for r in runs)})" if len(runs) > 1 else ""),
+        ),
         ("  of which masks + fit s", f"{cal.details.get('seconds', float('nan')):.2f}"),
         ("box method s / pitch (edge-refined fit)", f"{box_s:.2f} / {box.pitch_deg:.2f}"),
         ("box method s / pitch (silhouette only)", f"{plain_s:.2f} / {plain.pitch_deg:.2f}"),
         (f"learned mask on all {len(sampled)} frames s (worst case)", f"{net_s:.2f}"),
         (f"pose s ({args.backend}, 1 process, {per_frame * 1000:.0f} ms/frame)", f"{pose_s:.1f}"),
         ("calibration / pose", f"{100 * calib_s / pose_s:.1f} %  (target <= 10 %)"),
+        ("  load average (1 min) at start / end", f"{load:.2f} / {os.getloadavg()[0]:.2f}"),
         ("  with the learned mask on every frame", f"{100 * (calib_s + net_s) / pose_s:.1f} %"),
         (
             f"per-frame spread check s ({SPREAD_FRAMES} fits, borderline only)",

@@ -15,7 +15,7 @@ from functools import cached_property
 
 import numpy as np
 
-from worker.pipeline.camera import camera_to_world, intrinsics
+from worker.pipeline.camera import intrinsics
 
 BOX_LENGTH_M = 0.537
 BOX_WIDTH_M = 0.254
@@ -91,11 +91,24 @@ def ray_hits(
     denom = dirs @ n
     with np.errstate(divide="ignore", invalid="ignore"):
         t = ((o - origin) @ n) / denom
-        p = origin + t[..., None] * dirs
-        pa = (p - o) @ a / (a @ a)
-        pb = (p - o) @ b / (b @ b)
+        q = origin + t[..., None] * dirs - o  # the hit, relative to the rectangle's origin
+        pa = q @ a / (a @ a)
+        pb = q @ b / (b @ b)
     ok = (t > 0) & (pa >= 0) & (pa <= 1) & (pb >= 0) & (pb <= 1) & np.isfinite(t)
     return np.where(ok, t, np.inf), pa, pb
+
+
+def _camera_to_world(pitch_deg: float, roll_deg: float) -> np.ndarray:
+    """``camera.camera_to_world`` (Rx(−pitch) @ Rz(roll)) as its nine entries."""
+    p, r = math.radians(pitch_deg), math.radians(roll_deg)
+    c, s = math.cos(-p), math.sin(-p)
+    cr, sr = math.cos(r), math.sin(r)
+    return np.array([[cr, -sr, 0.0], [c * sr, c * cr, -s], [s * sr, s * cr, c]])
+
+
+def _centre(w: int, h: int) -> np.ndarray:
+    """(2,) the principal point of ``camera.intrinsics`` for an image w × h."""
+    return np.array([(w - 1) / 2, (h - 1) / 2])
 
 
 @dataclass(frozen=True)
@@ -126,19 +139,25 @@ class BoxPose:
 
     @cached_property
     def rotation(self) -> np.ndarray:
-        return camera_to_world(self.pitch_deg, self.roll_deg)
+        """``camera.camera_to_world(pitch, roll)``, written out: the fits build thousands of
+        poses, and the general 3 × 3 product costs more than the fill it feeds."""
+        return _camera_to_world(self.pitch_deg, self.roll_deg)
 
     def box_center(self) -> np.ndarray:
         """(3,) world position of the box's bottom centre, camera at the origin."""
-        ray = np.linalg.solve(self.K, np.array([self.u, self.v, 1.0]))
-        mid = self.distance_m * (self.rotation @ (ray / np.linalg.norm(ray)))
-        return mid + np.array([0.0, BOX_HEIGHT_M / 2, 0.0])
+        w, h = self.size
+        f = self.focal_px  # K's inverse applied by hand (principal point at the centre)
+        ray = np.array([(self.u - (w - 1) / 2) / f, (self.v - (h - 1) / 2) / f, 1.0])
+        mid = self.distance_m * (self.rotation @ (ray / math.sqrt(ray @ ray)))
+        mid[1] += BOX_HEIGHT_M / 2
+        return mid
 
     def project(self, world: np.ndarray) -> np.ndarray:
         """(N, 3) world metres -> (N, 2) pixels (camera at the world origin)."""
         cam = np.asarray(world, float) @ self.rotation
-        uvw = cam @ self.K.T
-        return uvw[:, :2] / np.maximum(uvw[:, 2:3], 1e-6)
+        z = cam[:, 2:3]  # K applied by hand (focal and centre), as cam @ K.T would
+        uv = cam[:, :2] * self.focal_px + z * _centre(*self.size)
+        return uv / np.maximum(z, 1e-6)
 
     def face_polygons(self) -> np.ndarray:
         """Each face's projected quadrilateral, (6, 4, 2) pixels, in ``box_faces`` order."""

@@ -96,6 +96,10 @@ class EdgeFitParams:
             silhouette fit's and below this (near 80° the box's inside, seen from above, has
             edges that fit a wrong pose, and its front face vanishes).
         restarts: at most this many restarts of the fine search from its best point.
+        restart_iter, restart_tol: each restart's Nelder-Mead iterations and (x, cost)
+            tolerances. The restart used to polish to (1e-4, 1e-6) for up to 400 iterations,
+            40 % of the refinement's evaluations; on the tuning scenes (seeds 0-119) either
+            limit alone moved no pitch by more than 0.25° (median 0.001°).
         start_max_iter, start_restarts: the silhouette fit that starts the refinement runs
             with these (``BoxFitParams.max_iter``, ``restarts``): the edges do the fine work,
             so a rough start is enough and much cheaper. Measured on seeds 100000-100039:
@@ -123,6 +127,8 @@ class EdgeFitParams:
     max_pitch_change_deg: float = 12.0
     max_pitch_deg: float = 70.0
     restarts: int = 1
+    restart_iter: int = 200
+    restart_tol: tuple[float, float] = (1e-3, 1e-5)
     start_max_iter: int = 300
     start_restarts: int = 0
 
@@ -227,6 +233,20 @@ def _samples(spacing_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
     return np.concatenate(pts), np.concatenate(offs), np.concatenate(dirs), np.concatenate(edge)
 
 
+@functools.cache
+def _probes(spacing_m: float, camera_right: bool) -> np.ndarray:
+    """(N, 3) visibility probes of ``_samples(spacing_m)`` (points + offsets), the NaN x
+    offsets resolved to the camera's side of the partition (right: x > 0 in box coords)."""
+    local, offs, _, _ = _samples(spacing_m)
+    return local + np.where(np.isnan(offs), _E if camera_right else -_E, offs)
+
+
+@functools.cache
+def _edge_dirs() -> np.ndarray:
+    """(len(EDGE_NAMES), 3) unit direction of each edge, box coordinates."""
+    return np.array([(b - a) / np.linalg.norm(b - a) for a, b, _ in _EDGES])
+
+
 @dataclass(frozen=True)
 class EdgeSamples:
     """The model's edges sampled along their length, as one camera sees them.
@@ -249,17 +269,52 @@ class EdgeSamples:
         return self.edge >= FIRST_INNER
 
 
+# ``_FACES`` as columns, for the occlusion test of all faces at once
+_FACE_COLS = tuple(np.array(col) for col in zip(*_FACES, strict=True))
+
+
 def _hidden(cam: np.ndarray, probe: np.ndarray) -> np.ndarray:
     """(N,) bool: a face lies between the camera (3,) and each probe point (N, 3), box coords."""
+    ax, val, a1, lo1, hi1, a2, lo2, hi2 = _FACE_COLS
     d = probe - cam
-    hidden = np.zeros(len(probe), bool)
     with np.errstate(divide="ignore", invalid="ignore"):
-        for ax, val, a1, lo1, hi1, a2, lo2, hi2 in _FACES:
-            t = (val - cam[ax]) / d[:, ax]
-            p1 = cam[a1] + t * d[:, a1]
-            p2 = cam[a2] + t * d[:, a2]
-            hidden |= (t > 0) & (t < 1) & (p1 >= lo1) & (p1 <= hi1) & (p2 >= lo2) & (p2 <= hi2)
-    return hidden
+        t = (val - cam[ax]) / d[:, ax]  # (N, faces): where each ray meets each face's plane
+        p1 = cam[a1] + t * d[:, a1]
+        p2 = cam[a2] + t * d[:, a2]
+        on = (t > 0) & (t < 1) & (p1 >= lo1) & (p1 <= hi1) & (p2 >= lo2) & (p2 <= hi2)
+    return on.any(axis=1)
+
+
+def _to_pixels(cam: np.ndarray, pose: BoxPose) -> np.ndarray:
+    """(N, 3) camera-frame points -> (N, 2) pixels (``pose.K`` applied by hand)."""
+    w, h = pose.size
+    z = cam[:, 2:3]
+    uv = cam[:, :2] * pose.focal_px + z * np.array([(w - 1) / 2, (h - 1) / 2])
+    return uv / np.maximum(z, 1e-6)
+
+
+def _project_edges(
+    pose: BoxPose, spacing_m: float, only_visible: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(px (N, 2), theta (N,), visible (N,) bool, edge (N,)) of the sampled edges; with
+    ``only_visible`` just the visible samples are projected (and returned, all True)."""
+    local, _, _, edge = _samples(spacing_m)
+    ex, ez, up = box_axes(pose.yaw_deg)
+    centre = pose.box_center()
+    axes = np.stack([ex, up, ez])  # box coords (x, y up, z) -> world (rows)
+    cam_box = (-centre) @ axes.T  # the camera in box coordinates
+    probes = _probes(spacing_m, math.copysign(1.0, cam_box[0]) > 0)
+    visible = ~_hidden(cam_box, probes)
+    to_cam = axes @ pose.rotation  # box coords -> camera frame
+    if only_visible:
+        local, edge = local[visible], edge[visible]
+    cam = centre @ pose.rotation + local @ to_cam
+    visible = (visible[visible] if only_visible else visible) & (cam[:, 2] > 1e-3)
+    ahead = cam + 1e-3 * (_edge_dirs() @ to_cam)[edge]
+    px = _to_pixels(cam, pose)
+    d = _to_pixels(ahead, pose) - px
+    theta = np.arctan2(d[:, 1], d[:, 0]) % math.pi
+    return px, theta, visible, edge
 
 
 def edge_points(pose: BoxPose, spacing_m: float = 0.008) -> EdgeSamples:
@@ -274,21 +329,7 @@ def edge_points(pose: BoxPose, spacing_m: float = 0.008) -> EdgeSamples:
         >>> bool(s.visible[s.edge == EDGE_NAMES.index("floor - front wall")].any())
         False
     """
-    local, offs, dirs, edge = _samples(spacing_m)
-    ex, ez, up = box_axes(pose.yaw_deg)
-    centre = pose.box_center()
-    axes = np.stack([ex, up, ez])  # box coords (x, y up, z) -> world (rows)
-    cam_box = (-centre) @ axes.T  # the camera in box coordinates
-    offs = np.where(np.isnan(offs), math.copysign(_E, cam_box[0]), offs)
-    visible = ~_hidden(cam_box, local + offs)
-    to_cam = axes @ pose.rotation  # box coords -> camera frame
-    cam = centre @ pose.rotation + local @ to_cam
-    ahead = cam + 1e-3 * (dirs @ to_cam)
-    uvw = np.concatenate([cam, ahead]) @ pose.K.T
-    xy = uvw[:, :2] / np.maximum(uvw[:, 2:3], 1e-6)
-    px, d = xy[: len(cam)], xy[len(cam) :] - xy[: len(cam)]
-    theta = np.arctan2(d[:, 1], d[:, 0]) % math.pi
-    return EdgeSamples(px, theta, visible & (cam[:, 2] > 1e-3), edge)
+    return EdgeSamples(*_project_edges(pose, spacing_m, only_visible=False))
 
 
 def chamfer(
@@ -296,19 +337,21 @@ def chamfer(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Truncated distance (work px) of each visible model edge point to the image's edges of its
     orientation, and whether each is inner: ((M,), (M,) bool) over the visible points."""
-    samples = edge_points(pose, params.spacing_m)
-    seen = samples.visible
-    px, theta, inner = samples.px[seen] * emap.scale, samples.theta[seen], samples.inner[seen]
+    # only the visible samples are projected: the fits call this thousands of times
+    px, theta, seen, edge = _project_edges(pose, params.spacing_m, only_visible=True)
+    px, theta, inner = px[seen] * emap.scale, theta[seen], edge[seen] >= FIRST_INNER
     b, h, w = emap.dist.shape
-    # bilinear lookup (a smooth cost for the simplex search)
+    # bilinear lookup (a smooth cost for the simplex search), on the flat maps: one gather
+    # per corner instead of three-axis fancy indexing
     x = np.clip(px[:, 0], 0, w - 1.001)
     y = np.clip(px[:, 1], 0, h - 1.001)
     x0, y0 = x.astype(int), y.astype(int)
     fx, fy = x - x0, y - y0
     k = np.floor(theta / math.pi * b).astype(int) % b
-    dm = emap.dist
-    d = ((dm[k, y0, x0] * (1 - fx) + dm[k, y0, x0 + 1] * fx) * (1 - fy)
-         + (dm[k, y0 + 1, x0] * (1 - fx) + dm[k, y0 + 1, x0 + 1] * fx) * fy)  # fmt: skip
+    flat = emap.dist.reshape(-1)
+    i = (k * h + y0) * w + x0
+    d = ((flat[i] * (1 - fx) + flat[i + 1] * fx) * (1 - fy)
+         + (flat[i + w] * (1 - fx) + flat[i + w + 1] * fx) * fy)  # fmt: skip
     tau = truncate_px or params.truncate_px
     d = np.minimum(d, tau)
     out = ~((px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h))
@@ -376,7 +419,7 @@ def refine_with_edges(
     fine = cost_at(params.truncate_px)
     res = _nelder_mead(fine, x, step, params.max_iter, 1e-3, 1e-5)
     for _ in range(params.restarts):
-        again = _nelder_mead(fine, res.x, step * 0.5, params.max_iter, 1e-4, 1e-6)
+        again = _nelder_mead(fine, res.x, step * 0.5, params.restart_iter, *params.restart_tol)
         better = float(res.fun - again.fun)
         if again.fun < res.fun:
             res = again

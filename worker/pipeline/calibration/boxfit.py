@@ -38,13 +38,19 @@ class BoxFitParams:
         focal_px: a known focal length (pixels, full size) fixes it.
         start_pitches_deg, start_yaws_deg: starting points of the scouting searches.
         scout_iter: Nelder-Mead iterations of each scouting search.
+        scout_first_iter, scout_keep: every scouting search first runs this many iterations;
+            only the ``scout_keep`` best of them go on to ``scout_iter`` (a third fewer
+            evaluations). Measured on the tuning scenes (seeds 0-119, 6 frames, the edge
+            refinement after it, confidence proxy >= 0.5): 67 vs 68 of 120 confident, median
+            |pitch error| 0.43 vs 0.54°, p95 1.65 vs 2.24°, max 3.2 vs 13.9°.
         refine_best: how many of the best scouts are refined.
         max_iter: Nelder-Mead iterations per start.
         restarts: at most this many restarts of the search from its best point.
         supersample: silhouette anti-aliasing factor.
         profile_step_deg, profile_iter: the pitch profile (``BoxFit.pitch_tolerance_deg``):
             the fit is redone with the pitch held this far either side of the best one, the
-            other unknowns free for this many Nelder-Mead iterations.
+            other unknowns free for this many Nelder-Mead iterations (0: no profile, the
+            tolerance is NaN).
     """
 
     work_px: int = 200
@@ -54,6 +60,8 @@ class BoxFitParams:
     start_pitches_deg: tuple[float, ...] = (10.0, 32.0)
     start_yaws_deg: tuple[float, ...] = (-10.0, 0.0, 10.0)
     scout_iter: int = 150
+    scout_first_iter: int = 75
+    scout_keep: int = 2
     profile_step_deg: float = 3.0
     profile_iter: int = 120
     refine_best: int = 1
@@ -80,6 +88,37 @@ class BoxFit:
     pitch_tolerance_deg: float = float("nan")
 
 
+def _coverage(pose: BoxPose, supersample: int, roi: Roi) -> tuple[np.ndarray, int, int]:
+    """The silhouette's coverage (uint8, 255 = covered) over the part of ``roi`` its faces
+    touch: (coverage (h, w), x, y of its top-left corner within the roi).
+
+    Only that window is filled and area-averaged (the rest of the roi is empty): the fit
+    renders thousands of poses and the averaging costs in proportion to the area. The faces are
+    shifted by whole pixels, so the window's pixels are those of the whole roi's render.
+    """
+    x0, y0, x1, y1 = roi
+    w, h = x1 - x0, y1 - y0
+    polys = pose.face_polygons() - [x0, y0]
+    lo, hi = polys.min(axis=(0, 1)), polys.max(axis=(0, 1))  # NaN anywhere shows in both
+    # A pose that puts the box behind or beside the camera projects to huge or NaN vertices;
+    # filling those takes minutes (and covers nothing real): render it empty.
+    reach = max(-lo[0], -lo[1], hi[0], hi[1])
+    if not math.isfinite(reach) or math.isnan(lo[0] + lo[1]) or reach > 8 * max(w, h, 1):
+        return np.zeros((0, 0), np.uint8), 0, 0
+    bx0, by0 = max(math.floor(lo[0]) - 1, 0), max(math.floor(lo[1]) - 1, 0)
+    bx1, by1 = min(math.ceil(hi[0]) + 2, w), min(math.ceil(hi[1]) + 2, h)
+    if bx1 <= bx0 or by1 <= by0:
+        return np.zeros((0, 0), np.uint8), 0, 0
+    ss = supersample
+    fine = np.zeros(((by1 - by0) * ss, (bx1 - bx0) * ss), np.uint8)
+    quads = np.round(((polys - [bx0, by0] + 0.5) * ss - 0.5) * 16).astype(np.int32)
+    for pts in quads:
+        cv2.fillPoly(fine, [pts], (255,), lineType=cv2.LINE_8, shift=4)
+    if ss == 1:
+        return fine, bx0, by0
+    return cv2.resize(fine, (bx1 - bx0, by1 - by0), interpolation=cv2.INTER_AREA), bx0, by0
+
+
 def render_silhouette(pose: BoxPose, supersample: int = 4, roi: Roi | None = None) -> np.ndarray:
     """The box model's silhouette as pixel coverage, float32 in [0, 1].
 
@@ -95,28 +134,40 @@ def render_silhouette(pose: BoxPose, supersample: int = 4, roi: Roi | None = Non
     Returns:
         (y1 − y0, x1 − x0) coverage.
     """
-    x0, y0, x1, y1 = roi or (0, 0, *pose.size)
-    w, h = x1 - x0, y1 - y0
-    ss = supersample
-    fine = np.zeros((h * ss, w * ss), np.uint8)
-    polys = pose.face_polygons() - [x0, y0]
-    # A pose that puts the box behind or beside the camera projects to huge or NaN vertices;
-    # filling those takes minutes (and covers nothing real): render it empty.
-    if not np.isfinite(polys).all() or np.abs(polys).max() > 8 * max(w, h, 1):
-        return np.zeros((h, w), np.float32)
-    quads = np.round(((polys + 0.5) * ss - 0.5) * 16).astype(np.int32)
-    for pts in quads:
-        cv2.fillPoly(fine, [pts], (255,), lineType=cv2.LINE_8, shift=4)
-    out = cv2.resize(fine, (w, h), interpolation=cv2.INTER_AREA) if ss > 1 else fine
-    return out.astype(np.float32) / 255.0
+    roi = roi or (0, 0, *pose.size)
+    out = np.zeros((roi[3] - roi[1], roi[2] - roi[0]), np.float32)
+    cover, bx, by = _coverage(pose, supersample, roi)
+    out[by : by + cover.shape[0], bx : bx + cover.shape[1]] = cover.astype(np.float32) / 255.0
+    return out
 
 
-def _soft_iou(a: np.ndarray, b: np.ndarray, weight: np.ndarray | None = None) -> float:
-    inter, union = np.minimum(a, b), np.maximum(a, b)
-    if weight is not None:
-        inter, union = inter * weight, union * weight
-    total = float(union.sum())
-    return float(inter.sum()) / total if total > 0 else 0.0
+@dataclass(frozen=True)
+class _Target:
+    """A target coverage (h, w) float32 and its per-pixel weight, set up for ``soft_iou``:
+    the soft IoU of a silhouette that covers only a window of it, computed over that window
+    (min + max = a + b, so the union needs only the window's sums and the target's total)."""
+
+    scaled: np.ndarray  # target × 255, the silhouettes' scale
+    weight: np.ndarray  # all ones when unweighted
+    total: float  # Σ weight × target × 255
+
+    @classmethod
+    def of(cls, target: np.ndarray, weight: np.ndarray | None) -> _Target:
+        wmap = np.ones_like(target) if weight is None else np.ascontiguousarray(weight, np.float32)
+        scaled = np.ascontiguousarray(target * np.float32(255.0), np.float32)
+        return cls(scaled, wmap, float(np.dot(scaled.ravel(), wmap.ravel())))
+
+    def soft_iou(self, cover: np.ndarray, bx: int, by: int) -> float:
+        """Soft IoU with a uint8 coverage window whose corner is at (bx, by)."""
+        h, w = cover.shape
+        if h == 0 or w == 0:
+            return 0.0
+        a = cover.astype(np.float32)
+        t = self.scaled[by : by + h, bx : bx + w]
+        wt = self.weight[by : by + h, bx : bx + w]
+        inter = float(np.vdot(np.minimum(a, t), wt))
+        union = float(np.vdot(a, wt)) + self.total - inter
+        return inter / union if union > 0 else 0.0
 
 
 def _nelder_mead(
@@ -131,6 +182,47 @@ def _nelder_mead(
     return minimize(cost, x, method="Nelder-Mead",
                     options={"maxiter": maxiter, "xatol": xatol, "fatol": fatol,
                              "initial_simplex": simplex})  # fmt: skip
+
+
+def _continue_nelder_mead(
+    cost: Callable[[np.ndarray], float],
+    res: OptimizeResult,
+    maxiter: int,
+    xatol: float,
+    fatol: float,
+) -> OptimizeResult:
+    """Run a finished search ``maxiter`` more iterations from its final simplex: the same
+    search as one run for the sum (its vertices' costs are reused, not recomputed)."""
+    simplex, values = res.final_simplex
+    known = {v.tobytes(): float(f) for v, f in zip(simplex, values, strict=True)}
+
+    def cached(x: np.ndarray) -> float:
+        f = known.pop(np.asarray(x, float).tobytes(), None)
+        return cost(x) if f is None else f
+
+    more = minimize(cached, simplex[0], method="Nelder-Mead",
+                    options={"maxiter": maxiter, "xatol": xatol, "fatol": fatol,
+                             "initial_simplex": simplex})  # fmt: skip
+    more.nit += res.nit
+    return more
+
+
+def _scout(
+    cost: Callable[[np.ndarray], float], starts: list[np.ndarray], step: np.ndarray,
+    params: BoxFitParams,
+) -> list[OptimizeResult]:  # fmt: skip
+    """The scouting searches, best first. Every start runs ``scout_first_iter`` iterations;
+    only the ``scout_keep`` best go on to ``scout_iter`` (the others are left behind, in
+    their order): most starts are plainly worse long before they finish."""
+    first = min(params.scout_first_iter, params.scout_iter)
+    runs = sorted((_nelder_mead(cost, s, step, first, 1e-3, 1e-5) for s in starts),
+                  key=lambda r: float(r.fun))  # fmt: skip
+    if first < params.scout_iter:
+        more = params.scout_iter - first
+        ahead = [_continue_nelder_mead(cost, r, more, 1e-3, 1e-5)
+                 for r in runs[: params.scout_keep]]  # fmt: skip
+        runs = sorted(ahead, key=lambda r: float(r.fun)) + runs[params.scout_keep :]
+    return runs
 
 
 @dataclass(frozen=True)
@@ -179,6 +271,7 @@ def silhouette_cost(
     if weight is not None:
         wmap = cv2.resize(np.asarray(weight, np.float32), (ws, hs), interpolation=cv2.INTER_AREA)
         wmap = wmap[roi[1] : roi[3], roi[0] : roi[2]]
+    scored = _Target.of(target, wmap)
     f0 = params.focal_px or focal_from_hfov(w, params.hfov_prior_deg)
     small_size = (ws, hs)
     sx, sy = ws / w, hs / h
@@ -191,12 +284,12 @@ def silhouette_cost(
     def cost(x: np.ndarray) -> float:
         if not (-5 < x[0] < 85 and -30 < x[1] < 30 and -45 < x[2] < 45 and abs(x[6]) < 0.8):
             return 2.0
-        pose = pose_of(x)
-        small = BoxPose(pose.pitch_deg, pose.roll_deg, pose.yaw_deg, pose.distance_m,
-                        (pose.u + 0.5) * sx - 0.5, (pose.v + 0.5) * sy - 0.5, pose.focal_px * sx,
-                        small_size)  # fmt: skip
-        sil = render_silhouette(small, params.supersample, roi)
-        fit = _soft_iou(sil, target, wmap)
+        # the pose at the working size straight from x (as pose_of(x), scaled)
+        f = f0 * math.exp(x[6]) if params.focal_px is None else f0
+        small = BoxPose(float(x[0]), float(x[1]), float(x[2]), math.exp(x[3]),
+                        (float(x[4]) * w + 0.5) * sx - 0.5, (float(x[5]) * h + 0.5) * sy - 0.5,
+                        f * sx, small_size)  # fmt: skip
+        fit = scored.soft_iou(*_coverage(small, params.supersample, roi))
         return 1.0 - fit + params.focal_prior_weight * float(x[6]) ** 2
 
     return SilhouetteCost(cost, pose_of, f0, params.focal_px is not None)
@@ -236,12 +329,9 @@ def fit_box(
     wide = np.array([8.0, 4.0, 8.0, 0.15, 0.03, 0.03, 0.2])
     # Scout from a few pitch × yaw starts (roll and yaw trade off, and Nelder-Mead settles in
     # the nearest dip), then refine the most promising ones.
-    scouts = []
-    for p0 in params.start_pitches_deg:
-        for y0_ in params.start_yaws_deg:
-            start = np.array([p0, 0.0, y0_, math.log(dist0), *centre, 0.0])
-            scouts.append(_nelder_mead(cost, start, wide, params.scout_iter, 1e-3, 1e-5))
-    scouts.sort(key=lambda r: float(r.fun))
+    starts = [np.array([p0, 0.0, y0_, math.log(dist0), *centre, 0.0])
+              for p0 in params.start_pitches_deg for y0_ in params.start_yaws_deg]  # fmt: skip
+    scouts = _scout(cost, starts, wide, params)
     best: OptimizeResult | None = None
     for res in scouts[: params.refine_best]:
         res = _nelder_mead(cost, res.x, wide * 0.5, params.max_iter, 1e-3, 1e-5)
@@ -275,6 +365,8 @@ def _pitch_tolerance(
     The profile cost is taken at ± ``profile_step_deg`` and read as a parabola; a profile that
     finds a better fit than the optimum (several minima) gives infinity.
     """
+    if params.profile_iter <= 0:
+        return float("nan")  # not asked for (e.g. the edges judge the pitch instead)
     d = params.profile_step_deg
     rises = []
     for sign in (1.0, -1.0):

@@ -16,8 +16,10 @@ from worker.pipeline.errors import CalibrationError
 
 SPREAD_FRAMES = 4  # the spread was measured with 4 frames (bench/bench_calibration_trust.py)
 # The voted mask's fit settings, without the pitch profile: the pose does not depend on it
-# (it is measured after the fit), and it costs a tenth of the fit.
-SPREAD_FIT = BoxFitParams(profile_iter=0)
+# (it is measured after the fit), and it costs a tenth of the fit. Every scouting search runs
+# to the end, as when BOX_MAX_SPREAD_DEG was chosen: pruning the scouts early
+# (``BoxFitParams.scout_keep``) lets single frames settle in other dips.
+SPREAD_FIT = BoxFitParams(profile_iter=0, scout_first_iter=BoxFitParams().scout_iter)
 
 
 def spread_frames(kept: np.ndarray, n: int = SPREAD_FRAMES) -> list[int]:
