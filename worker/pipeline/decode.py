@@ -200,53 +200,48 @@ def iter_frames(
 def keyframes_near(
     path: str | Path, info: MediaInfo, times_s: list[float]
 ) -> list[tuple[float, np.ndarray]]:
-    """The keyframe nearest each of ``times_s`` (s from the first frame), distinct, in time
-    order, as (time s, (H, W, 3) uint8 RGB upright): only keyframes are decoded (FFmpeg skips
-    the rest), a small share of the work of decoding every frame. Calibration needs frames
+    """The keyframe nearest each of ``times_s`` (s from the first keyframe), distinct, in time
+    order, as (time s, (H, W, 3) uint8 RGB upright). The keyframes are chosen from the packets'
+    timestamps and only the chosen ones are decoded (a keyframe decodes on its own): a small
+    share of the work of decoding every frame, or every keyframe. Calibration needs frames
     spread over the recording, not particular ones.
 
     Returns:
-        [] when the stream's frames carry no timestamps (they could not be placed), or nothing
-        decodes; the caller then decodes every frame.
+        [] when the stream's keyframes carry no timestamps (they could not be placed), or
+        nothing decodes; the caller then decodes every frame.
     """
-    wanted = sorted(times_s)
-    out: list[tuple[float, np.ndarray]] = []
     container = open_container(Path(path))
     try:
         stream = _video_stream(container)
-        stream.codec_context.skip_frame = "NONKEY"
-        t0: float | None = None
-        prev: tuple[float, av.VideoFrame] | None = None
-        i = 0
-
-        def take(t: float, frame: av.VideoFrame) -> None:
-            if not out or out[-1][0] != t:
-                out.append((t, _to_rgb(frame, info.rotation_deg)))
-
+        if stream.time_base is None:
+            return []
+        keys: list[tuple[float, av.Packet]] = []
         for packet in container.demux(stream):
+            if packet.is_keyframe and packet.size:
+                if packet.pts is None:
+                    return []
+                keys.append((float(packet.pts * stream.time_base), packet))
+        if not keys:
+            return []
+        keys.sort(key=lambda k: k[0])
+        starts = np.array([t for t, _ in keys]) - keys[0][0]
+        chosen = sorted({int(np.argmin(np.abs(starts - t))) for t in times_s})
+        stream.codec_context.skip_frame = "NONKEY"
+        out: list[tuple[float, np.ndarray]] = []
+        for i in chosen:
             try:
-                frames = packet.decode()
+                frames = stream.codec_context.decode(keys[i][1])
+                frames += stream.codec_context.decode(None)  # drain: threads hold frames back
             except av.error.FFmpegError:
                 continue
-            for frame in frames:
-                if frame.time is None:
-                    return []
-                t0 = float(frame.time) if t0 is None else t0
-                t = float(frame.time) - t0
-                while i < len(wanted) and wanted[i] <= t:
-                    near_prev = prev is not None and wanted[i] - prev[0] < t - wanted[i]
-                    take(*(prev if near_prev and prev is not None else (t, frame)))
-                    i += 1
-                prev = (t, frame)
-            if i >= len(wanted):
-                break
-        if i < len(wanted) and prev is not None:
-            take(*prev)
+            if frames:
+                out.append((float(starts[i]), _to_rgb(frames[-1], info.rotation_deg)))
+            stream.codec_context.flush_buffers()
+        return out
     except av.error.FFmpegError:
         return []
     finally:
         container.close()
-    return out
 
 
 def _video_stream(container: av.container.InputContainer) -> av.video.VideoStream:
