@@ -81,8 +81,8 @@ def main() -> None:
         plain = calibrate_video(clip, info, "auto", SILHOUETTE_ONLY)
         plain_s = time.perf_counter() - t0
 
-        # The learned mask runs only where the colour mask takes a table for the box; time it
-        # as if every sampled frame needed it (first call: torch import and weights included).
+        # The learned mask runs on every sampled frame (``wood.prefer_learned``), inside the
+        # calibration time above; timed alone here (first call: torch import and weights).
         sampled = [f.rgb for f in decode.iter_frames(clip, info, stop_index=30)]
         sampled = sampled[: int(cal.details.get("frames_used", 30))]
         t0 = time.perf_counter()
@@ -126,20 +126,15 @@ def main() -> None:
         ("  of which masks + fit s", f"{cal.details.get('seconds', float('nan')):.2f}"),
         ("box method s / pitch (edge-refined fit)", f"{box_s:.2f} / {box.pitch_deg:.2f}"),
         ("box method s / pitch (silhouette only)", f"{plain_s:.2f} / {plain.pitch_deg:.2f}"),
-        (f"learned mask on all {len(sampled)} frames s (worst case)", f"{net_s:.2f}"),
+        (f"  of which the learned mask, {len(sampled)} frames s", f"{net_s:.2f}"),
         (f"pose s ({args.backend}, 1 process, {per_frame * 1000:.0f} ms/frame)", f"{pose_s:.1f}"),
         ("calibration / pose", f"{100 * calib_s / pose_s:.1f} %  (target <= 10 %)"),
         ("  load average (1 min) at start / end", f"{load:.2f} / {os.getloadavg()[0]:.2f}"),
-        ("  with the learned mask on every frame", f"{100 * (calib_s + net_s) / pose_s:.1f} %"),
         (
             f"per-frame spread check s ({SPREAD_FRAMES} fits, borderline only)",
             f"{spread_s:.2f} (spread {spread:.2f}°)",
         ),
         ("  calibration + spread check / pose", f"{100 * (calib_s + spread_s) / pose_s:.1f} %"),
-        (
-            "  + learned mask on every frame + spread",
-            f"{100 * (calib_s + net_s + spread_s) / pose_s:.1f} %",
-        ),
     ]
     width = max(len(k) for k, _ in rows)
     for k, v in rows:
