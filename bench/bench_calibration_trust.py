@@ -13,16 +13,18 @@ Each scene also falls in one failure bucket (``bucket``), printed per set and sp
 (a wooden table — one inside the wood-colour segmenter's band — or another): no box found,
 bad mask (the voted segmentation's IoU with the true mask < 0.85; the default segmenter, with
 its learned-mask fallback), fit wrong (|pitch error| > 3° on a good mask), right but untrusted,
-trusted (and trusted but wrong). ``--tune-from`` / ``--tune`` pick any tuning seeds (0-199 have
-been used; never 100000+), so a long tuning set can run as two processes.
+trusted (and trusted but wrong). ``--tune-from`` / ``--tune`` pick the tuning seeds ``tune-from``
+to ``tune`` - 1 (0-599 have been used; never 100000+), so a long tuning set can run as two
+processes. ``--spread-all`` measures the per-frame spread of every scene under the threshold,
+not only the borderline ones, so that the jsonl rows can re-score other rules offline.
 
     .venv/bin/python bench/bench_calibration_trust.py [--tune 80] [--held-out 40] [--frames 6]
-        [--held-out-start 100000] [--no-edges] [--jsonl rows.jsonl]
+        [--held-out-start 100000] [--no-edges] [--jsonl rows.jsonl] [--spread-all]
 
-``--held-out-start`` picks another held-out block (seeds 100000-100119 have been looked at in
-earlier sessions, 100040-100119 twice; 100120-100199 once, with the learned-mask fallback and
-the pitch-dependent support ramp; 100200 on are fresh); ``--no-edges`` switches the box fit's
-edge refinement off (the silhouette fit alone, as before ``boxedges``).
+``--held-out-start`` picks another held-out block (seeds 100000-100199 have been looked at
+several times, by several sessions; 100200-100279 once, with ``automatic.support_ramp``, on
+2026-12-15; 100280 on are fresh); ``--no-edges`` switches the box fit's edge refinement off (the
+silhouette fit alone, as before ``boxedges``).
 """
 
 from __future__ import annotations
@@ -93,7 +95,11 @@ def bucket(row: dict[str, Any], threshold: float) -> str:
     return "fit wrong" if row["err"] > WRONG_DEG else "right, untrusted"
 
 
-def measure(seed: int, n_frames: int, params: CalibrationParams | None = None) -> dict[str, Any]:
+def measure(
+    seed: int, n_frames: int, params: CalibrationParams | None = None, spread_all: bool = False
+) -> dict[str, Any]:
+    """One scene's row; ``spread_all``: the per-frame spread of every untrusted-by-confidence
+    scene (for re-scoring other rules offline), not only of borderline ones."""
     scene = render_scene(seed, WIDE, n_frames=n_frames)
     truth_p, truth_r = scene.camera.pitch_deg, scene.camera.roll_deg
     row: dict[str, Any] = {"seed": seed, "pitch": truth_p, "roll": truth_r,
@@ -116,7 +122,9 @@ def measure(seed: int, n_frames: int, params: CalibrationParams | None = None) -
     assert cal.pitch_deg is not None
     others = box_trust(1.0, d["frames_kept"], d["frames_used"], cal.pitch_deg, cal.roll_deg)
     spread: dict[str, Any] = {}
-    if not others and needs_spread(cal.confidence):
+    if not others and (
+        needs_spread(cal.confidence) or (spread_all and cal.confidence < AUTO_TRUST_CONFIDENCE)
+    ):
         deg, pitches, secs = borderline_spread(scene)
         spread = {"spread": deg, "frame_pitches": pitches, "spread_s": secs}
     rule = box_trust(cal.confidence, d["frames_kept"], d["frames_used"], cal.pitch_deg,
@@ -144,6 +152,8 @@ def measure(seed: int, n_frames: int, params: CalibrationParams | None = None) -
             "edge_support": d.get("edge_support"),
             "edge_inner_support": d.get("edge_inner_support"),
             "edge_chamfer_px": d.get("edge_chamfer_px"),
+            "kept_iou_min": d.get("kept_frame_iou_min"),
+            "mask_agreement": d.get("mask_agreement"),
             "other_rules_ok": not others,
             "iou": iou,
             "seconds": time.perf_counter() - t0,
@@ -229,12 +239,16 @@ def main() -> None:
     ap.add_argument("--no-edges", action="store_true", help="silhouette fit only (no boxedges)")
     ap.add_argument("--frames", type=int, default=6)
     ap.add_argument("--jsonl", type=Path, default=None, help="also write every row here")
+    ap.add_argument("--spread-all", action="store_true",
+                    help="per-frame spread of all scenes under the threshold")  # fmt: skip
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     params = CalibrationParams(point_map_options=(("edges", None),)) if args.no_edges else None
-    tune = [measure(s, args.frames, params) for s in range(args.tune_from, args.tune)]
+    tune = [measure(s, args.frames, params, args.spread_all)
+            for s in range(args.tune_from, args.tune)]  # fmt: skip
     start = args.held_out_start
-    held = [measure(start + s, args.frames, params) for s in range(args.held_out)]
+    held = [measure(start + s, args.frames, params, args.spread_all)
+            for s in range(args.held_out)]  # fmt: skip
     if args.jsonl:
         with args.jsonl.open("w") as fh:
             for name, rows in (("tune", tune), ("held_out", held)):

@@ -7,10 +7,12 @@ result in [0, 1] and says whether it is ``trusted``:
 
 - box: confidence >= ``AUTO_TRUST_CONFIDENCE`` (chosen by measurement on rendered scenes of
   known pitch, ``bench/bench_calibration_trust.py``: trusted results have a 95th-percentile
-  pitch error <= 3°), the box kept in at least ``MIN_KEPT_FRAMES`` frames and half of those
-  sampled (consistent across frames), and a plausible camera (``plausible``); a borderline
-  confidence (``SPREAD_BAND``) is enough when fits to single frames agree on the pitch
-  (``spread.frame_pitch_spread`` <= ``BOX_MAX_SPREAD_DEG``, when the caller measured it);
+  pitch error <= 3°; the edge support it rests on is judged by ``support_ramp``: how much
+  edges can say for this mask source, box size and pitch), the box kept in at least
+  ``MIN_KEPT_FRAMES`` frames and half of those sampled (consistent across frames), and a
+  plausible camera (``plausible``); a borderline confidence (``SPREAD_BAND``) is enough when
+  fits to single frames agree on the pitch (``spread.frame_pitch_spread`` <=
+  ``BOX_MAX_SPREAD_DEG``, when the caller measured it);
 - marker: found in at least ``MIN_KEPT_FRAMES`` frames and half of those searched, its per-frame
   pitch steady (spread <= ``MARKER_MAX_SPREAD_DEG``), an unambiguous pose, and a plausible camera.
 
@@ -52,6 +54,19 @@ AUTOMATIC_METHODS = ("auto", "marker")
 AUTO_TRUST_CONFIDENCE = 0.5
 EDGE_SUPPORT_ZERO = 0.35
 EDGE_SUPPORT_FULL = 0.55
+# The ramp follows how much the edges can say (``support_ramp``). Chosen on tuning seeds 0-599
+# (6 frames; no held-out seed): with one ramp for all, 313 of 600 trusted but one 11.4° off (a
+# learned mask on a box 9 % of the frame, 57° steep). Relaxed where the colour mask found the box
+# below RELAXED_MAX_PITCH_DEG, or the learned mask found a big one; strict for a learned mask on
+# a small box: 370 of 600 trusted, p95 1.9°, max 3.3°. Flat: pitch limit 44-50°, big 0.25-0.40,
+# small 0.10-0.20, relaxed zero 0.28-0.32 / full 0.40-0.45, strict zero 0.38-0.45 (or never)
+# give 337-377 trusted, all within 3.3°. The edges: a 52° limit lets in a 5.1° error, big 0.22
+# a 5.8° one, small 0.09 or no strict ramp the 11.4° one (one scene each).
+EDGE_SUPPORT_RELAXED = (0.30, 0.40)
+EDGE_SUPPORT_STRICT = (0.40, 0.60)
+RELAXED_MAX_PITCH_DEG = 48.0
+LEARNED_BIG_AREA = 0.30
+LEARNED_SMALL_AREA = 0.12
 TOLERANCE_FULL_DEG = 2.0
 TOLERANCE_ZERO_DEG = 6.0
 CUT_FACTOR = 0.75
@@ -152,6 +167,35 @@ def marker_trust(
     return problems + plausible(pitch_deg, roll_deg)
 
 
+def support_ramp(
+    pitch_deg: float | None, area_frac: float, learned_mask: bool = False
+) -> tuple[float, float]:
+    """The edge support (zero, full) of the box confidence's ramp for this fit.
+
+    Edge support says less where chance edges are many or the fit has few edges to rest on. The
+    learned mask (``boxnet``) takes over where the colour prior took a wooden table for the box:
+    the table's grain puts edges everywhere, and the mask is coarser; on a small box (under
+    ``LEARNED_SMALL_AREA`` of the frame) a support that looks fair is often chance, so more is
+    needed. A steep camera (``RELAXED_MAX_PITCH_DEG`` or more) foreshortens the top rims, which
+    fit several pitches. Elsewhere (the colour mask, or a learned mask on a box of at least
+    ``LEARNED_BIG_AREA``, below that pitch) less support is enough.
+
+    Args:
+        pitch_deg: the estimated pitch, degrees; None = not known (the default ramp).
+        area_frac: fraction of the image the voted box mask covers, [0, 1].
+        learned_mask: the box mask is the learned one (``colour_prior_took_table``).
+
+    Returns:
+        (zero, full): no confidence at ``zero`` support or less, full at ``full`` or more.
+    """
+    if learned_mask and area_frac < LEARNED_SMALL_AREA:
+        return EDGE_SUPPORT_STRICT
+    moderate = pitch_deg is not None and pitch_deg < RELAXED_MAX_PITCH_DEG
+    if moderate and (not learned_mask or area_frac >= LEARNED_BIG_AREA):
+        return EDGE_SUPPORT_RELAXED
+    return EDGE_SUPPORT_ZERO, EDGE_SUPPORT_FULL
+
+
 def box_confidence(
     fit_confidence: float,
     kept_frac: float,
@@ -159,6 +203,8 @@ def box_confidence(
     area_frac: float,
     pitch_tolerance_deg: float = TOLERANCE_FULL_DEG,
     edge_support: float | None = None,
+    pitch_deg: float | None = None,
+    learned_mask: bool = False,
 ) -> float:
     """Confidence of the box method.
 
@@ -178,7 +224,10 @@ def box_confidence(
             ``TOLERANCE_FULL_DEG`` or less, none at ``TOLERANCE_ZERO_DEG`` or more; used when
             ``edge_support`` is None.
         edge_support: the edge-refined fit's support (``boxedges.EdgeFit.support``), [0, 1]:
-            none at ``EDGE_SUPPORT_ZERO`` or less, full at ``EDGE_SUPPORT_FULL`` or more.
+            none at the ramp's zero or less, full at its full or more (``support_ramp``;
+            ``EDGE_SUPPORT_ZERO`` / ``EDGE_SUPPORT_FULL`` when the pitch is not given).
+        pitch_deg: the estimated pitch, degrees, for ``support_ramp``; None = not known.
+        learned_mask: the box mask is the learned one, for ``support_ramp``.
 
     Returns:
         Confidence in [0, 1].
@@ -188,8 +237,8 @@ def box_confidence(
         span = TOLERANCE_ZERO_DEG - TOLERANCE_FULL_DEG
         confidence *= float(np.clip((TOLERANCE_ZERO_DEG - pitch_tolerance_deg) / span, 0.0, 1.0))
     else:
-        span = EDGE_SUPPORT_FULL - EDGE_SUPPORT_ZERO
-        confidence *= float(np.clip((edge_support - EDGE_SUPPORT_ZERO) / span, 0.0, 1.0))
+        zero, full = support_ramp(pitch_deg, area_frac, learned_mask)
+        confidence *= float(np.clip((edge_support - zero) / (full - zero), 0.0, 1.0))
     if cut_by_frame:
         confidence *= CUT_FACTOR  # the box runs out of the frame: fewer edges constrain the fit
     if area_frac > 0.6:

@@ -30,6 +30,7 @@ from worker.pipeline.calibration.automatic import (
     corners_confidence,
     marker_confidence,
     marker_trust,
+    support_ramp,
     verdict,
 )
 from worker.pipeline.calibration.corners import calibrate_corners
@@ -140,9 +141,10 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
     cut = bool(box[0].any() or box[-1].any() or box[:, 0].any() or box[:, -1].any())
     tolerance = float(pm.details.get("pitch_tolerance_deg", TOLERANCE_FULL_DEG))
     support = pm.details.get("edge_support")
+    learned = bool(pm.details.get("colour_prior_took_table", False))
     confidence = round(
         box_confidence(pm.confidence, float(con.kept.mean()), cut, area_frac, tolerance,
-                       None if support is None else float(support)),
+                       None if support is None else float(support), pitch, learned),
         3,
     )  # fmt: skip
     problems = box_trust(confidence, int(con.kept.sum()), len(frames), pitch, roll)
@@ -155,7 +157,16 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
         "frames_kept": int(con.kept.sum()),
         "best_frame_iou": round(float(con.ious[con.best]), 4),
         "box_area_frac": round(area_frac, 4),
+        # how well the kept frames agree: the worst frame's IoU with the vote, and the mean
+        # per-pixel agreement inside the voted box (a hand over the rim lowers both)
+        "kept_frame_iou_min": round(float(con.ious[con.kept].min()), 4) if con.kept.any() else 0.0,
+        "mask_agreement": round(float(agree[box].mean()), 4) if box.any() else 0.0,
         "box_cut_by_frame": cut,
+        **(
+            {}
+            if support is None
+            else {"edge_support_ramp": list(support_ramp(pitch, area_frac, learned))}
+        ),
         "segmenter": seg.name,
         "point_map": source.name,
         "seconds": round(time.perf_counter() - t0, 3),

@@ -174,8 +174,9 @@ class BoxGeometryPointMap:
         front = mask == FRONT
         if not front.any():
             front = (model_mask == FRONT) & (mask > 0)
-        # Whether the default segmenter's mask here is the learned one (the colour prior takes
-        # the table for the box on this frame): said in the details, for benches and readers.
+        # Whether the colour prior takes the table for the box on this frame (the mask is then
+        # the learned one; it can be elsewhere too, where the two disagree: wood.prefer_learned).
+        # The trust rule's ramp reads it (automatic.support_ramp): a table's grain is all edges.
         wood = WoodColorParams()
         learned = looks_like_table(segment_wood(np.asarray(rgb), wood) > 0, wood)
         return PointMap(
