@@ -219,3 +219,23 @@ def test_other_boxes_are_not_taken_for_the_bbt_box(
     assert cal.trusted is trusted
     if trusted:
         assert cal.pitch_deg == pytest.approx(scene.camera.pitch_deg, abs=2.0)
+
+
+def test_a_borderline_box_is_trusted_when_single_frames_agree() -> None:
+    """Rendered scene (synthetic, ``scenes.WIDE`` tuning seed 200, true pitch 38.8°): its box
+    confidence is borderline (``needs_spread``), and fits to single frames agree within 1°, so
+    the job measures the spread itself and trusts it; a confident scene (seed 202) skips it."""
+    from worker.pipeline.calibration.automatic import BOX_MAX_SPREAD_DEG, needs_spread
+    from worker.pipeline.calibration.scenes import WIDE
+
+    scene = render_scene(200, WIDE, n_frames=6)
+    cal = calibrate_frames(list(enumerate(scene.frames)), "auto")
+    assert needs_spread(cal.confidence) and cal.trusted
+    assert cal.pitch_deg is not None and abs(cal.pitch_deg - scene.camera.pitch_deg) < 2.0
+    spread = cal.details["frame_pitch_spread_deg"]
+    assert spread <= BOX_MAX_SPREAD_DEG and len(cal.details["frame_pitches_deg"]) >= 2
+    assert f"agree within {spread:.1f}°" in cal.details["reason"]
+    sure = render_scene(202, WIDE, n_frames=6)
+    confident = calibrate_frames(list(enumerate(sure.frames)), "auto")
+    assert confident.trusted and not needs_spread(confident.confidence)
+    assert "frame_pitch_spread_deg" not in confident.details

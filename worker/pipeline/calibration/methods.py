@@ -30,6 +30,7 @@ from worker.pipeline.calibration.automatic import (
     corners_confidence,
     marker_confidence,
     marker_trust,
+    needs_spread,
     support_ramp,
     verdict,
 )
@@ -147,7 +148,9 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
                        None if support is None else float(support), pitch, learned),
         3,
     )  # fmt: skip
-    problems = box_trust(confidence, int(con.kept.sum()), len(frames), pitch, roll)
+    spread = _borderline_spread(masks, con.kept, (w, h), confidence, pitch, roll)
+    problems = box_trust(confidence, int(con.kept.sum()), len(frames), pitch, roll,
+                         None if spread is None else spread[0])  # fmt: skip
     focal = float(pm.details.get("focal_px", focal_from_hfov(w)))
     outline = pm.details.get("box_corners_px")
     details = {
@@ -167,6 +170,11 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
             if support is None
             else {"edge_support_ramp": list(support_ramp(pitch, area_frac, learned))}
         ),
+        **(
+            {}
+            if spread is None
+            else {"frame_pitch_spread_deg": round(spread[0], 2), "frame_pitches_deg": spread[1]}
+        ),
         "segmenter": seg.name,
         "point_map": source.name,
         "seconds": round(time.perf_counter() - t0, 3),
@@ -176,7 +184,28 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
         ),
         "reason": verdict("auto", problems, confidence),
     }
+    if spread is not None and not problems:  # trusted on the single frames' agreement
+        agree = f"; fits to single frames agree within {spread[0]:.1f}°)."
+        details["reason"] = str(details["reason"]).removesuffix(").") + agree
     return Calibration(pitch, roll, "auto", confidence, details, trusted=not problems)
+
+
+def _borderline_spread(
+    masks: list[np.ndarray],
+    kept: np.ndarray,
+    size: tuple[int, int],
+    confidence: float,
+    pitch: float,
+    roll: float,
+) -> tuple[float, list[float]] | None:
+    """(spread degrees, per-frame pitches) of a borderline estimate (``needs_spread``) that
+    passes every other trust rule, from fits to single frames' masks (working size, fitted at
+    the frame's ``size``); None where the confidence decides alone (it costs ~4 box fits)."""
+    if not needs_spread(confidence) or box_trust(1.0, int(kept.sum()), len(kept), pitch, roll):
+        return None
+    from worker.pipeline.calibration.spread import frame_pitch_spread
+
+    return frame_pitch_spread(masks, kept, size)
 
 
 def marker_method(frames: Frames, params: CalibrationParams, **options: Any) -> Calibration:
