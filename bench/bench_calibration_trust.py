@@ -22,9 +22,10 @@ not only the borderline ones, so that the jsonl rows can re-score other rules of
         [--held-out-start 100000] [--no-edges] [--jsonl rows.jsonl] [--spread-all]
 
 ``--held-out-start`` picks another held-out block (seeds 100000-100199 have been looked at
-several times, by several sessions; 100200-100279 once, with ``automatic.support_ramp``, on
-2026-12-15; 100280 on are fresh); ``--no-edges`` switches the box fit's edge refinement off (the
-silhouette fit alone, as before ``boxedges``).
+several times, by several sessions; 100200-100279 once, with ``automatic.support_ramp``, and
+100280-100359 once, with the spread measured by the job, on 2026-12-15; 100360 on are
+fresh); ``--no-edges`` switches the box fit's edge refinement off (the silhouette fit alone, as
+before ``boxedges``).
 """
 
 from __future__ import annotations
