@@ -102,12 +102,14 @@ def plausible(pitch_deg: float, roll_deg: float) -> list[str]:
     return problems
 
 
-def verdict(method: str, problems: list[str], confidence: float) -> str:
-    """The plain-language ``reason`` of a trusted (no problems) or untrusted estimate."""
+def verdict(method: str, problems: list[str], confidence: float, evidence: str = "") -> str:
+    """The plain-language ``reason`` of a trusted (no problems) or untrusted estimate;
+    ``evidence``: what else a trusted one rests on, said after its confidence."""
     what = {"auto": "the box", "marker": "the printed marker", "device": "the phone's gravity"}
     source = what.get(method, method)
     if not problems:
-        return f"Applied: measured from {source} (confidence {confidence:.2f})."
+        more = f"; {evidence}" if evidence else ""
+        return f"Applied: measured from {source} (confidence {confidence:.2f}{more})."
     return f"Not applied: the estimate from {source} is not trusted: " + "; ".join(problems) + "."
 
 

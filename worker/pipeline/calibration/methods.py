@@ -151,6 +151,8 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
     spread = _borderline_spread(masks, con.kept, (w, h), confidence, pitch, roll)
     problems = box_trust(confidence, int(con.kept.sum()), len(frames), pitch, roll,
                          None if spread is None else spread[0])  # fmt: skip
+    # a borderline estimate trusted on its single frames' agreement says so
+    steady = "" if spread is None else f"fits to single frames agree within {spread[0]:.1f}°"
     focal = float(pm.details.get("focal_px", focal_from_hfov(w)))
     outline = pm.details.get("box_corners_px")
     details = {
@@ -182,11 +184,8 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
         **overlay_details(
             pitch, roll, focal, (w, h), None if outline is None else np.asarray(outline)
         ),
-        "reason": verdict("auto", problems, confidence),
+        "reason": verdict("auto", problems, confidence, steady),
     }
-    if spread is not None and not problems:  # trusted on the single frames' agreement
-        agree = f"; fits to single frames agree within {spread[0]:.1f}°)."
-        details["reason"] = str(details["reason"]).removesuffix(").") + agree
     return Calibration(pitch, roll, "auto", confidence, details, trusted=not problems)
 
 
