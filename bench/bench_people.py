@@ -112,14 +112,6 @@ def tracked(pose: PoseSequence) -> float:
     return float(((pose.hand_score >= 0.5) & (pose.body_visibility[:, arm] >= 0.5).all(1)).mean())
 
 
-def in_image(pose: PoseSequence) -> np.ndarray:
-    """(T,) bool: the tested elbow and wrist lie inside the image (a model places a joint
-    beyond the frame's edge from its prior: nobody sees it there)."""
-    w, h = pose.image_size
-    pts = pose.body_image[:, [BODY_INDEX[f"{pose.hand}_{j}"] for j in ("elbow", "wrist")]]
-    return ((pts >= 0) & (pts < np.array([w, h]))).all(axis=(1, 2))
-
-
 def _seen_valid(a: kinematics.Angles, seen: np.ndarray) -> str:
     return f"{a.valid[seen].mean():.2f}" if seen.any() else "-"
 
@@ -144,7 +136,7 @@ def occlusion_rows(
         spec[name] = (*spec[like][:4], colour)
     h = pc.nearest_filled(clean.pose.hand_image)
     size = float(np.median(np.linalg.norm(h[:, 9] - h[:, 0], axis=1)))  # palm, px
-    arm_in = in_image(clean.pose)
+    arm_in = analysis.arm_in_picture(clean.pose)  # a joint beyond the edge: a guess
     rows = [[f"{label} clean", f"{tracked(clean.pose):.2f}", f"{clean.angles.valid.mean():.2f}",
              f"elbow+wrist in the image on {(arm_in & clean.angles.valid).sum()} of "
              f"{clean.angles.valid.sum()} valid frames"]]  # fmt: skip

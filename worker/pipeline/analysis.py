@@ -334,6 +334,14 @@ def frame_rate_warning(info: video.MediaInfo, video_params: video.VideoParams) -
 ARM_OUTSIDE_SHARE = 0.2
 
 
+def arm_in_picture(pose: PoseSequence) -> np.ndarray:
+    """(T,) bool: the tested elbow and wrist (``pose.body_image``) lie inside the image
+    (``pose.image_size``); False where either is missing."""
+    w, h = pose.image_size
+    pts = pose.body_image[:, [BODY_INDEX[f"{pose.hand}_{j}"] for j in ("elbow", "wrist")]]
+    return np.asarray(((pts >= 0) & (pts < np.array([w, h]))).all(axis=(1, 2)))
+
+
 def arm_outside_warning(pose: PoseSequence, angles: Angles) -> str | None:
     """A warning when, on many valid frames, the tested elbow or wrist lies outside the image.
 
@@ -346,12 +354,9 @@ def arm_outside_warning(pose: PoseSequence, angles: Angles) -> str | None:
         pose: image keypoints (T, 8, 2) px and ``image_size``; angles: its ``valid`` (T,).
     """
     w, h = pose.image_size
-    joints = [BODY_INDEX[f"{pose.hand}_{j}"] for j in ("elbow", "wrist")]
-    pts = pose.body_image[angles.valid][:, joints]
-    if not len(pts) or w <= 0 or h <= 0:
+    if not angles.valid.any() or w <= 0 or h <= 0:
         return None
-    outside = ~((pts >= 0) & (pts < np.array([w, h]))).all(axis=(1, 2))
-    share = float(outside.mean())
+    share = float((~arm_in_picture(pose)[angles.valid]).mean())
     if share <= ARM_OUTSIDE_SHARE:
         return None
     return (
