@@ -67,13 +67,10 @@ def test_patient_is_followed_and_the_hand_is_hers(
     assert two.people is not None and len(two.people.tracks) == 2
     patient = two.people.tracks[two.people.patient or 0].last()
     assert abs(patient.centre[0] - PATIENT.map(np.array([640.0, 0.0]))[0]) < 80  # the right one
-    sw = shoulder_width(alone)
     # Shoulders: on the patient (where she is alone) in >= 95 % of the frames with a body.
-    got, truth = shoulders(two.pose.body_image), shoulders(alone.pose.body_image)
-    has_body = np.isfinite(got).all(axis=1) & np.isfinite(truth).all(axis=1)
-    assert has_body.mean() > 0.9
-    on_patient = np.linalg.norm(got - truth, axis=1)[has_body] < 0.25 * sw
-    assert on_patient.mean() >= 0.95, on_patient.mean()
+    has_body, on_patient = on_her_shoulders(two.pose.body_image, alone)
+    assert has_body > 0.9
+    assert on_patient >= 0.95, on_patient
     # The hand: nearer the patient's own hand than the second person's, in >= 90 % of frames.
     assert hers(two.pose.hand_image, alone, OTHER, SHIFT) >= 0.9
     # What was written: people.json with both people and the choice, and summary's block.
@@ -92,6 +89,15 @@ def test_patient_is_followed_and_the_hand_is_hers(
 def shoulder_width(alone: analysis.Analysis) -> float:
     body = alone.pose.body_image
     return float(np.nanmedian(np.linalg.norm(body[:, 0] - body[:, 1], axis=1)))
+
+
+def on_her_shoulders(body_image: np.ndarray, alone: analysis.Analysis) -> tuple[float, float]:
+    """(share of frames with a body here and where she is alone, share of those whose shoulder
+    midpoint, ``body_image`` (T, 8, 2) px, is within 0.25 shoulder widths of hers)."""
+    got, truth = shoulders(body_image), shoulders(alone.pose.body_image)
+    has_body = np.isfinite(got).all(axis=1) & np.isfinite(truth).all(axis=1)
+    near = np.linalg.norm(got - truth, axis=1)[has_body] < 0.25 * shoulder_width(alone)
+    return float(has_body.mean()), float(near.mean())
 
 
 def hers(
@@ -128,9 +134,7 @@ def test_the_hand_stays_hers_when_the_pose_wrist_jumps_to_the_other_hand(
     truth = alone.pose.body_image[: len(two.pose), BODY_INDEX["right_wrist"]]
     # The situation is the one described: the pose wrist was off her wrist on some frames.
     assert (np.linalg.norm(pose_wrist - truth, axis=1) > 0.5 * sw).sum() >= 3
-    got, truth = shoulders(two.pose.body_image), shoulders(alone.pose.body_image)
-    ok = np.isfinite(got).all(axis=1) & np.isfinite(truth).all(axis=1)
-    assert (np.linalg.norm(got - truth, axis=1)[ok] < 0.25 * sw).mean() >= 0.95
+    assert on_her_shoulders(two.pose.body_image, alone)[1] >= 0.95
     assert hers(two.pose.hand_image, alone, OTHER_B, SHIFT_B) >= 0.9
     # Where the hand was kept only by its track, the pose's arm is on the other hand: the
     # frame says so and is not valid.
