@@ -11,10 +11,11 @@ Prints tables, raw (``filtering.UNFILTERED``) vs filtered (``FilterParams()`` de
    real arm ranges: elbow and shoulder p5–p95 spreads before/after (not flattened), and the
    wrist's median frame-to-frame change (a hand fit alternating frame by frame shows there);
 3. synthetic finger closures (0.2 s), arm cycles (1–2 s) and slow finger ramps with depth noise
-   matched to the real resting noise -> range and peak angular velocity vs the known values,
-   also as measures noise cannot inflate, and the filter alone without noise (SYNTHETIC; the
-   arm rows show the body's slow gate once kinematics filters the body with
-   ``filtering.filter_body``);
+   matched to the real resting noise, exact 2D and then with the real resting 2D jitter too
+   (``image_jitter``; the slow gate reads the 2D's jitter) -> range and peak angular velocity
+   vs the known values, also as measures noise cannot inflate, and the filter alone without
+   noise (SYNTHETIC; the arm rows show the body's slow gate once kinematics filters the body
+   with ``filtering.filter_body``);
 4. the score: held-out synthetic healthy subjects and impaired variants against references
    built raw and filtered (SYNTHETIC; ``--no-score`` skips this ~3 min part);
 5. time: filtering's share of the analysis time.
@@ -267,13 +268,14 @@ def _kept(got: list[np.ndarray], j: int, truth: np.ndarray, w: int) -> list[list
             [x / plat[-1] for x in plat[:-1]], [x / pk[1][-1] for x in pk[1][:-1]]]  # fmt: skip
 
 
-def synthetic_motion(depth_noise_m: float) -> None:
+def synthetic_motion(depth_noise_m: float, image_noise_px: float = 0.0) -> None:
     """Known trajectories through the real pipeline code (tests/skeletons). SYNTHETIC."""
     from tests.pipeline.test_filtering import _closing, hand_sequence
     from tests.skeletons import random_angles
 
-    print(f"\n## SYNTHETIC motion, hand depth noise {depth_noise_m * 1000:.1f} mm, body 2 mm "
-          "(vs the known trajectory; clean = filtered, on the same skeleton without noise)\n"
+    print(f"\n## SYNTHETIC motion, hand depth noise {depth_noise_m * 1000:.1f} mm, hand 2D noise "
+          f"{image_noise_px:.2f} px (= mm), body 2 mm (vs the known trajectory; clean = filtered, "
+          "on the same skeleton without noise)\n"
           f"  {'trajectory':26s} {'range raw':>9s} {'filt':>5s} {'clean':>5s} {'peak raw':>8s} "
           f"{'filt':>5s} {'clean':>5s} {'RMS raw':>7s} {'filt':>5s} | {'plat. raw':>9s} "
           f"{'filt':>5s} {'peak/w raw':>10s} {'filt':>5s}  w")  # fmt: skip
@@ -281,7 +283,7 @@ def synthetic_motion(depth_noise_m: float) -> None:
     t = np.arange(T) / FS
 
     def run(label: str, frames: list[dict[str, float]], seed: int, named: dict[str, Any]):
-        noisy = hand_sequence(frames, depth_noise_m, seed=seed, body_noise_m=0.002)
+        noisy = hand_sequence(frames, depth_noise_m, seed, 0.002, image_noise_px)
         clean = hand_sequence(frames, 0.0, seed=seed)
         got = [compute_angles(s, 0.0, params=KinematicsParams(filtering=fp)).values
                for s, fp in ((noisy, BOTH[0]), (noisy, BOTH[1]), (clean, BOTH[1]))]  # fmt: skip
@@ -315,6 +317,30 @@ def synthetic_motion(depth_noise_m: float) -> None:
           " of the movement: closure, half cycle, ramp (less noisy). clean: no noise. The 1 s"
           " cycle's holds (0.3 s between 0.2 s closures) are shorter than any 2D window that"
           " could call them slow or still: 6 Hz there; its range counts their noise)")  # fmt: skip
+
+
+def image_jitter(clips: list[tuple[str, str, str]], cache: Path | None) -> float:
+    """Real resting hands' 2D noise per joint and axis in the synthetic camera's px (1 mm): the
+    median over still stretches of the finger bones' median 2D-length SD / √2, in palm lengths
+    × 90 mm (``tests.pipeline.test_filtering.IMAGE_NOISE_PX``; fingertip SDs printed too)."""
+    from worker.pipeline.filtering_checks import FINGER_BONES
+
+    bones = [b for finger in FINGER_BONES.values() for b in finger]
+    out = []
+    for clip, how, hand in clips:
+        d = load(clip, how, hand, cache)
+        im, ok = d["hand_image"], np.isfinite(d["hand_world"]).all(axis=(1, 2))
+        runs = filtering.segments(ok, 0) if how == "photo" else still_stretches(im)
+        for a, b in [r for r in runs if r[1] - r[0] >= FS]:
+            x = im[a:b]
+            palm = np.nanmedian(np.linalg.norm(x[:, 9] - x[:, 0], axis=-1))
+            lengths = np.stack([np.linalg.norm(x[:, c] - x[:, p], axis=-1) for p, c in bones])
+            sd = np.median(np.nanstd(lengths, axis=1))
+            tips = np.sqrt(np.nanvar(x[:, [4, 8, 12, 16, 20]], axis=0).sum(-1))
+            out.append(sd / np.sqrt(2) * 90 / palm)
+            print(f"  {clip} {how} {hand} [{a}, {b}): palm {palm:.0f} px, fingertip SD "
+                  f"{tips.min():.2f}-{tips.max():.2f} px, joint {out[-1]:.2f} mm")  # fmt: skip
+    return float(np.median(out))
 
 
 def matched_noise() -> float:
@@ -382,6 +408,8 @@ def timing() -> None:
 
 
 def main() -> None:
+    from tests.pipeline.test_filtering import IMAGE_NOISE_PX
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-score", action="store_true")
     ap.add_argument("--cache", type=Path, default=None, help="keep pose results here")
@@ -394,7 +422,12 @@ def main() -> None:
         resting(HELD_OUT_FRESH, args.cache, "HELD-OUT v2 (other frames; seen, mode check after)")
         resting(HELD_OUT_V3, args.cache, "HELD-OUT v3 (other frames; run twice, see above)")
         arm_spreads(args.cache)
+        print(
+            "\n## Real resting hands' 2D jitter (TUNED): median "
+            f"{image_jitter(TUNED, args.cache):.2f} mm, synthetic uses {IMAGE_NOISE_PX}"
+        )
     synthetic_motion(matched_noise())  # (no media: the real-clip tables are skipped)
+    synthetic_motion(matched_noise(), IMAGE_NOISE_PX)  # the 2D is not exact either
     if not args.no_score:
         scores()
     timing()

@@ -15,26 +15,46 @@ from worker.pipeline.pose.base import PoseSequence
 
 FS = 22.0
 INDEX_PIP = ANGLE_NAMES.index("index_pip")
+# Real resting hands' 2D jitter per joint and axis, in this camera's px (1 mm): their 2D bone
+# lengths' SD / √2, in palm lengths × 90 mm, median over the bench's TUNED still stretches
+# (0.44-1.14; 0.45 on a 1080p frame; bench_filtering.image_jitter).
+IMAGE_NOISE_PX = 0.55
 
 
 def hand_sequence(
-    frames: list[dict[str, float]], depth_noise_m: float = 0.0, seed: int = 0, body_noise_m=0.0
+    frames: list[dict[str, float]],
+    depth_noise_m: float = 0.0,
+    seed: int = 0,
+    body_noise_m=0.0,
+    image_noise_px: float = 0.0,
 ):
     """A PoseSequence of known angles seen by an orthographic camera (1 mm = 1 px), with noise
-    added to the hand's depth only (the 2D image stays exact, as with MediaPipe's hands) and,
-    optionally, to every body coordinate."""
+    added to the hand's depth, optionally to its 2D image keypoints (each axis of each joint,
+    px; ``IMAGE_NOISE_PX`` is the real resting hands') and to every body coordinate."""
     bodies, hands = zip(*(build_frame(a) for a in frames), strict=True)
     body, hand = np.stack(bodies), np.stack(hands)
     T = len(frames)
     rng = np.random.default_rng(seed)
-    image = hand[..., :2] * 1000.0 + 500.0
     noisy = hand.copy()
     noisy[:, 1:, 2] += rng.normal(0.0, depth_noise_m, (T, 20))
     body = body + rng.normal(0.0, body_noise_m, body.shape)
+    # Drawn last, so a seed's other noise is the same with or without it.
+    image = hand[..., :2] * 1000.0 + 500.0
+    if image_noise_px:
+        image = image + rng.normal(0.0, image_noise_px, image.shape)
     noisy[:, 0] = body[:, 5]  # the hand's wrist on the body's (right) wrist
     body_image = body[..., :2] * 1000.0 + 500.0
     return PoseSequence(np.arange(T) / FS, body, body_image, np.ones((T, 8)), noisy, image,
                         np.ones(T), ("",) * T, "right", "synthetic", (1920, 1080))  # fmt: skip
+
+
+def test_hand_sequence_image_noise_is_the_asked_and_leaves_the_rest() -> None:
+    frames = [dict(random_angles(np.random.default_rng(4)))] * 200
+    exact = hand_sequence(frames, 0.001, seed=3, body_noise_m=0.002)
+    seen = hand_sequence(frames, 0.001, seed=3, body_noise_m=0.002, image_noise_px=0.5)
+    np.testing.assert_array_equal(seen.hand_world, exact.hand_world)  # same depth noise
+    np.testing.assert_array_equal(seen.body_world, exact.body_world)
+    assert np.std(seen.hand_image - exact.hand_image) == pytest.approx(0.5, rel=0.05)
 
 
 def test_segments_bridge_short_gaps_only() -> None:
