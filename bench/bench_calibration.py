@@ -3,7 +3,8 @@
 Makes a 1080p clip from a rendered BBT scene (synthetic: the patient's arm moving over the box),
 runs the calibration stage on it as a job does (``analyze_file.calibrate``: the box, then the
 marker when the box is not trusted; sampled frames: at most 30, decoded through
-decode.iter_frames),
+decode.iter_frames), plus what a borderline or low-confidence box estimate adds (the per-frame
+spread, the edge-fit restarts), timed as if this one needed them,
 and times the pose backend on a sample of the same frames, scaled to the whole recording.
 
     .venv/bin/python bench/bench_calibration.py [--seconds 60] [--pose-frames 30] [--seed 5]
@@ -28,8 +29,12 @@ import numpy as np
 from worker.pipeline import decode, video
 from worker.pipeline.analyze_file import calibrate
 from worker.pipeline.calibration import CalibrationParams, calibrate_video
+from worker.pipeline.calibration.boxedges import EdgeFitParams
+from worker.pipeline.calibration.boxfit import BoxFitParams
 from worker.pipeline.calibration.boxnet import segment_box_net
+from worker.pipeline.calibration.frames import still_image
 from worker.pipeline.calibration.masks import ConsensusParams, consensus, create_segmenter
+from worker.pipeline.calibration.restarts import pose_of, restart_pitches, restart_spread
 from worker.pipeline.calibration.scenes import SceneParams, paint_arm, render_scene
 from worker.pipeline.calibration.spread import SPREAD_FRAMES, frame_pitch_spread
 from worker.pipeline.pose.base import create_estimator
@@ -100,6 +105,16 @@ def main() -> None:
         t0 = time.perf_counter()
         spread, _ = frame_pitch_spread(masks, con.kept, (info.width, info.height))
         spread_s = time.perf_counter() - t0
+        # A low-confidence one restarts its edge fit (``restarts``); timed the same way, from
+        # the box method's own fit (no per-pixel weight: the same cost).
+        size = (info.width, info.height)
+        still = still_image([sampled[i] for i in np.flatnonzero(con.kept)], 640)
+        full = cv2.resize(con.mask, size, interpolation=cv2.INTER_NEAREST) > 0
+        d = box.details
+        poses = [pose_of(d[k], size) for k in ("silhouette_pose", "box_pose")]
+        t0 = time.perf_counter()
+        restarts = restart_pitches(still, full, *poses, EdgeFitParams(), BoxFitParams())
+        restart_s = time.perf_counter() - t0
 
         est = create_estimator(args.backend)
         frames = [f.rgb for f in decode.iter_frames(clip, info, stop_index=args.pose_frames)]
@@ -135,6 +150,14 @@ def main() -> None:
             f"{spread_s:.2f} (spread {spread:.2f}°)",
         ),
         ("  calibration + spread check / pose", f"{100 * (calib_s + spread_s) / pose_s:.1f} %"),
+        (
+            f"edge-fit restarts s ({len(restarts)} refinements, low confidence only)",
+            f"{restart_s:.2f} (furthest {restart_spread(poses[1].pitch_deg, restarts):.2f}°)",
+        ),
+        (
+            "  calibration + spread + restarts / pose",
+            f"{100 * (calib_s + spread_s + restart_s) / pose_s:.1f} %",
+        ),
     ]
     width = max(len(k) for k, _ in rows)
     for k, v in rows:

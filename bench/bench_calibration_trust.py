@@ -16,16 +16,21 @@ its learned-mask fallback), fit wrong (|pitch error| > 3° on a good mask), righ
 trusted (and trusted but wrong). ``--tune-from`` / ``--tune`` pick the tuning seeds ``tune-from``
 to ``tune`` - 1 (0-599 have been used; never 100000+), so a long tuning set can run as two
 processes. ``--spread-all`` measures the per-frame spread of every scene under the threshold,
-not only the borderline ones, so that the jsonl rows can re-score other rules offline.
+not only the borderline ones (every frame fitted, no early stop), so that the jsonl rows
+(written as each scene is measured) can re-score other rules offline; the job's own edge-fit
+restarts (``restarts``, low confidence only) are in the rows too (``restart_spread``; the job
+stops them at the first that settles more than ``RESTART_MAX_DEG`` away, so a spread above it
+is a lower bound: rows dumped before that, /tmp/calib/*.jsonl of 2026-12-15, ran all four).
 
     .venv/bin/python bench/bench_calibration_trust.py [--tune 80] [--held-out 40] [--frames 6]
         [--held-out-start 100000] [--no-edges] [--jsonl rows.jsonl] [--spread-all]
 
 ``--held-out-start`` picks another held-out block (seeds 100000-100199 have been looked at
-several times, by several sessions; 100200-100279 once, with ``automatic.support_ramp``, and
-100280-100359 once, with the spread measured by the job, on 2026-12-15; 100360 on are
-fresh); ``--no-edges`` switches the box fit's edge refinement off (the silhouette fit alone, as
-before ``boxedges``).
+several times, by several sessions; 100200-100279 once, with ``automatic.support_ramp``;
+100280-100359 once, with the spread measured by the job, on 2026-12-15; 100360-100439 once,
+with the edge-fit restarts (``restarts``), on 2026-12-15; 100440 on are fresh);
+``--no-edges`` switches the box fit's edge refinement off (the silhouette fit alone, as before
+``boxedges``).
 """
 
 from __future__ import annotations
@@ -70,9 +75,10 @@ def segmentation_iou(scene: Scene) -> float:
     return iou(con.box, scene.mask > 0)
 
 
-def borderline_spread(scene: Scene) -> tuple[float, list[float], float]:
+def borderline_spread(scene: Scene, full: bool = False) -> tuple[float, list[float], float]:
     """The per-frame pitch spread as ``methods.auto_calibration`` measures it (same masks at
-    its working resolution, same kept frames): (degrees, the pitches, seconds of the fits)."""
+    its working resolution, same kept frames): (degrees, the pitches, seconds of the fits);
+    ``full``: fit every frame (no early stop above the limit), for re-scoring offline."""
     h, w = scene.frames[0].shape[:2]
     scale = min(1.0, 480 / max(h, w))  # CalibrationParams.consensus_px
     small = (max(1, round(w * scale)), max(1, round(h * scale)))
@@ -81,7 +87,8 @@ def borderline_spread(scene: Scene) -> tuple[float, list[float], float]:
              for f in scene.frames]  # fmt: skip
     con = consensus(masks, ConsensusParams())
     t0 = time.perf_counter()
-    spread, pitches = frame_pitch_spread(masks, con.kept, (w, h))
+    kw = {"stop_above_deg": None} if full else {}
+    spread, pitches = frame_pitch_spread(masks, con.kept, (w, h), **kw)
     return spread, pitches, time.perf_counter() - t0
 
 
@@ -126,10 +133,10 @@ def measure(
     if not others and (
         needs_spread(cal.confidence) or (spread_all and cal.confidence < AUTO_TRUST_CONFIDENCE)
     ):
-        deg, pitches, secs = borderline_spread(scene)
+        deg, pitches, secs = borderline_spread(scene, spread_all)
         spread = {"spread": deg, "frame_pitches": pitches, "spread_s": secs}
     rule = box_trust(cal.confidence, d["frames_kept"], d["frames_used"], cal.pitch_deg,
-                     cal.roll_deg, spread.get("spread"))  # fmt: skip
+                     cal.roll_deg, spread.get("spread"), d.get("restart_spread_deg"))  # fmt: skip
     return (
         row
         | spread
@@ -155,6 +162,9 @@ def measure(
             "edge_chamfer_px": d.get("edge_chamfer_px"),
             "kept_iou_min": d.get("kept_frame_iou_min"),
             "mask_agreement": d.get("mask_agreement"),
+            "fit_pitch": d.get("fit_pitch_deg"),
+            "restart_spread": d.get("restart_spread_deg"),
+            "restart_pitches": d.get("restart_pitches_deg"),
             "other_rules_ok": not others,
             "iou": iou,
             "seconds": time.perf_counter() - t0,
@@ -219,6 +229,14 @@ def shipped_table(rows: list[dict[str, Any]], title: str) -> None:
         print(f"{name:>8} {len(tr):>4}/{len(sel):<4} {len(tr) / max(len(sel), 1):>6.0%} "
               f"{np.median(e):>7.2f} {np.percentile(e, 95):>6.2f} {e.max():>6.2f} "
               f"{m.mean():>6.3f} {up:>9}")  # fmt: skip
+    rest = [r for r in rows if r.get("restart_spread") is not None]
+    if rest:
+        ok = [r for r in rest if r["trusted"] and r["confidence"] < AUTO_TRUST_CONFIDENCE]
+        e = np.array([r["err"] for r in ok] or [np.nan])
+        print(
+            f"  low-confidence scenes whose edge fit was restarted: {len(rest)}; trusted on it "
+            f"(or the spread) {len(ok)}, |e| median {np.median(e):.2f}°, max {e.max():.2f}°"
+        )
     bord = [r for r in rows if "spread" in r]
     if bord:
         secs = np.array([r["spread_s"] for r in bord])
@@ -245,16 +263,23 @@ def main() -> None:
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     params = CalibrationParams(point_map_options=(("edges", None),)) if args.no_edges else None
-    tune = [measure(s, args.frames, params, args.spread_all)
-            for s in range(args.tune_from, args.tune)]  # fmt: skip
     start = args.held_out_start
-    held = [measure(start + s, args.frames, params, args.spread_all)
-            for s in range(args.held_out)]  # fmt: skip
-    if args.jsonl:
-        with args.jsonl.open("w") as fh:
-            for name, rows in (("tune", tune), ("held_out", held)):
-                for r in rows:
-                    fh.write(json.dumps({"set": name, **r}) + "\n")
+    # each row is written as soon as it is measured: a long run stopped early keeps its rows
+    fh = args.jsonl.open("w") if args.jsonl else None
+
+    def run(name: str, seeds: range) -> list[dict[str, Any]]:
+        rows = []
+        for s in seeds:
+            rows.append(measure(s, args.frames, params, args.spread_all))
+            if fh:
+                fh.write(json.dumps({"set": name, **rows[-1]}) + "\n")
+                fh.flush()
+        return rows
+
+    tune = run("tune", range(args.tune_from, args.tune))
+    held = run("held_out", range(start, start + args.held_out))
+    if fh:
+        fh.close()
     band_table(tune, "TUNING scenes (synthetic, scenes.WIDE seeds 0..)")
     print("\nthreshold  trusted coverage median|e| p95|e| max|e|  mIoU   (tuning)")
     chosen = None

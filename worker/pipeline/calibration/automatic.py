@@ -12,7 +12,9 @@ result in [0, 1] and says whether it is ``trusted``:
   ``MIN_KEPT_FRAMES`` frames and half of those sampled (consistent across frames), and a
   plausible camera (``plausible``); a borderline confidence (``SPREAD_BAND``) is enough when
   fits to single frames agree on the pitch (``spread.frame_pitch_spread`` <=
-  ``BOX_MAX_SPREAD_DEG``, when the caller measured it);
+  ``BOX_MAX_SPREAD_DEG``, when the caller measured it); a lower one is enough when the edge fit
+  restarted from poses a few degrees off comes back to the same pitch (``restarts``, within
+  ``RESTART_MAX_DEG``: the edges pin the pose down) and moved it little from the silhouette's;
 - marker: found in at least ``MIN_KEPT_FRAMES`` frames and half of those searched, its per-frame
   pitch steady (spread <= ``MARKER_MAX_SPREAD_DEG``), an unambiguous pose, and a plausible camera.
 
@@ -79,6 +81,21 @@ MARKER_MAX_SPREAD_DEG = 3.0
 SPREAD_BAND = (0.3, AUTO_TRUST_CONFIDENCE)
 BOX_MAX_SPREAD_DEG = 1.5
 MARKER_MAX_AMBIGUITY = 0.85
+# A box estimate below AUTO_TRUST_CONFIDENCE (but not below RESTART_MIN_CONFIDENCE) is trusted
+# when the edge fit, restarted from poses a few degrees off (``restarts``), comes back to the
+# same pitch (within RESTART_MAX_DEG) and the edges moved the pitch little from the silhouette
+# fit's (RESTART_MAX_SHIFT_DEG): a wrong mask gives a stable fit too, but one the edges had to
+# drag away from the silhouette. Chosen on tuning seeds 0-357 and 400-559 (518 scenes, 6 frames;
+# no held-out seed): 333 trusted before (64 %), 376 now (73 %), p95 2.1°, max 3.8°. Wrong fits
+# the restarts alone let in: 6.5° and 4.4° off at confidence 0.00 and 0.02; 6.5° and 4.0° off
+# with the pitch moved 3.9° and 6.0° from the silhouette's; the nearest one over 4° that passes
+# both, 9.2° off, restarted 1.7° apart (a 2.0° limit lets it in; 1.5° trusts 387, 75 %).
+# Held-out seeds 100360-100439, looked at once: 56 of 80 trusted (51 on confidence, 1 on the
+# spread, 4 on the restarts, those 4 within 2.8°); one 31° off restarted 1.1° apart (1.5° would
+# have trusted it).
+RESTART_MAX_DEG = 1.0
+RESTART_MAX_SHIFT_DEG = 3.0
+RESTART_MIN_CONFIDENCE = 0.05
 
 # The range a BBT camera uses: level to steeply down, nearly level side to side. A few degrees
 # of slack keep an accurate estimate at the edge of the range from being refused.
@@ -118,9 +135,23 @@ def needs_spread(confidence: float) -> bool:
     return SPREAD_BAND[0] <= confidence < SPREAD_BAND[1]
 
 
+def needs_restarts(confidence: float, silhouette_shift_deg: float) -> bool:
+    """Whether the edge-fit restarts (``restarts``) could decide a box estimate.
+
+    Args:
+        confidence: ``box_confidence``; one in [``RESTART_MIN_CONFIDENCE``,
+            ``AUTO_TRUST_CONFIDENCE``) needs them.
+        silhouette_shift_deg: how far the edge refinement moved the pitch from the
+            silhouette fit's (degrees).
+    """
+    return (RESTART_MIN_CONFIDENCE <= confidence < AUTO_TRUST_CONFIDENCE
+            and abs(silhouette_shift_deg) <= RESTART_MAX_SHIFT_DEG)  # fmt: skip
+
+
 def box_trust(
     confidence: float, kept: int, sampled: int, pitch_deg: float, roll_deg: float,
-    frame_spread_deg: float | None = None,
+    frame_spread_deg: float | None = None, restart_spread_deg: float | None = None,
+    silhouette_shift_deg: float = 0.0,
 ) -> list[str]:  # fmt: skip
     """Why a box estimate is not trusted; [] when it is.
 
@@ -130,18 +161,26 @@ def box_trust(
         pitch_deg, roll_deg: the estimate, degrees.
         frame_spread_deg: spread of the pitches fitted to single frames (degrees), measured
             for borderline confidences (``needs_spread``); None = not measured.
+        restart_spread_deg: how far the edge-fit restarts settled from the estimate
+            (``restarts.restart_spread``, degrees), measured where ``needs_restarts``; None =
+            not measured.
+        silhouette_shift_deg: the edge-refined pitch minus the silhouette fit's, degrees.
     """
     problems = []
     if kept < MIN_KEPT_FRAMES or kept < MIN_KEPT_FRAC * sampled:
         problems.append(f"the box was seen consistently in only {kept} of {sampled} frames")
     steady = (frame_spread_deg is not None and needs_spread(confidence)
               and frame_spread_deg <= BOX_MAX_SPREAD_DEG)  # fmt: skip
-    if confidence < AUTO_TRUST_CONFIDENCE and not steady:
+    restarted = restart_spread_deg is not None and needs_restarts(confidence, silhouette_shift_deg)
+    pinned = restarted and restart_spread_deg is not None and restart_spread_deg <= RESTART_MAX_DEG
+    if confidence < AUTO_TRUST_CONFIDENCE and not (steady or pinned):
         problems.append(
             f"the fitted box does not match what was found well enough (confidence "
             f"{confidence:.2f}, {AUTO_TRUST_CONFIDENCE:.2f} needed"
-            + (f"; fits to single frames differ by {frame_spread_deg:.1f}°)"
-               if frame_spread_deg is not None and needs_spread(confidence) else ")")
+            + (f"; fits to single frames differ by {frame_spread_deg:.1f}°"
+               if frame_spread_deg is not None and needs_spread(confidence) else "")
+            + (f"; the edge fit, restarted, settles up to {restart_spread_deg:.1f}° away)"
+               if restarted and restart_spread_deg is not None else ")")
         )  # fmt: skip
     return problems + plausible(pitch_deg, roll_deg)
 

@@ -24,12 +24,15 @@ import numpy as np
 
 from worker.pipeline import video
 from worker.pipeline.calibration.automatic import (
+    BOX_MAX_SPREAD_DEG,
+    RESTART_MAX_DEG,
     TOLERANCE_FULL_DEG,
     box_confidence,
     box_trust,
     corners_confidence,
     marker_confidence,
     marker_trust,
+    needs_restarts,
     needs_spread,
     support_ramp,
     verdict,
@@ -149,10 +152,22 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
         3,
     )  # fmt: skip
     spread = _borderline_spread(masks, con.kept, (w, h), confidence, pitch, roll)
-    problems = box_trust(confidence, int(con.kept.sum()), len(frames), pitch, roll,
-                         None if spread is None else spread[0])  # fmt: skip
-    # a borderline estimate trusted on its single frames' agreement says so
-    steady = "" if spread is None else f"fits to single frames agree within {spread[0]:.1f}°"
+    frame_spread = None if spread is None else spread[0]
+    problems = box_trust(confidence, int(con.kept.sum()), len(frames), pitch, roll, frame_spread)
+    restarts = None
+    if problems and box_trust(1.0, int(con.kept.sum()), len(frames), pitch, roll) == []:
+        restarts = _edge_restarts(source, still, _resize_mask(con.mask, (w, h)) > 0, weight,
+                                  pm.details, (w, h), confidence)  # fmt: skip
+    if restarts is not None:
+        problems = box_trust(confidence, int(con.kept.sum()), len(frames), pitch, roll,
+                             frame_spread, restarts[0], _silhouette_shift(pm.details))  # fmt: skip
+    # a low-confidence estimate trusted on its single frames' or restarts' agreement says so
+    steady = ""
+    if frame_spread is not None and frame_spread <= BOX_MAX_SPREAD_DEG:
+        steady = f"fits to single frames agree within {frame_spread:.1f}°"
+    elif restarts is not None:
+        n = len(restarts[1])
+        steady = f"the edge fit, restarted {n} times, agrees within {restarts[0]:.1f}°"
     focal = float(pm.details.get("focal_px", focal_from_hfov(w)))
     outline = pm.details.get("box_corners_px")
     details = {
@@ -176,6 +191,11 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
             {}
             if spread is None
             else {"frame_pitch_spread_deg": round(spread[0], 2), "frame_pitches_deg": spread[1]}
+        ),
+        **(
+            {}
+            if restarts is None
+            else {"restart_spread_deg": round(restarts[0], 2), "restart_pitches_deg": restarts[1]}
         ),
         "segmenter": seg.name,
         "point_map": source.name,
@@ -205,6 +225,37 @@ def _borderline_spread(
     from worker.pipeline.calibration.spread import frame_pitch_spread
 
     return frame_pitch_spread(masks, kept, size)
+
+
+def _silhouette_shift(details: dict[str, Any]) -> float:
+    """How far (degrees) the edge refinement moved the pitch from the silhouette fit's."""
+    return float(details["fit_pitch_deg"]) - float(details["silhouette_pitch_deg"])
+
+
+def _edge_restarts(
+    source: Any,
+    still: np.ndarray,
+    box_mask: np.ndarray,
+    weight: np.ndarray,
+    details: dict[str, Any],
+    size: tuple[int, int],
+    confidence: float,
+) -> tuple[float, list[float]] | None:
+    """(spread degrees, pitches) of the edge fit restarted from poses a few degrees off
+    (``restarts``), for an estimate that fails on confidence alone and that the restarts could
+    decide (``needs_restarts``); None otherwise, or when the source fits no edges (it costs
+    four edge refinements)."""
+    edges = getattr(source, "edges", None)
+    if edges is None or "silhouette_pose" not in details:
+        return None
+    if not needs_restarts(confidence, _silhouette_shift(details)):
+        return None
+    from worker.pipeline.calibration.restarts import pose_of, restart_pitches, restart_spread
+
+    start, refined = pose_of(details["silhouette_pose"], size), pose_of(details["box_pose"], size)
+    pitches = restart_pitches(still, box_mask, start, refined, edges, source.params, weight,
+                              RESTART_MAX_DEG)  # fmt: skip
+    return restart_spread(refined.pitch_deg, pitches), pitches
 
 
 def marker_method(frames: Frames, params: CalibrationParams, **options: Any) -> Calibration:

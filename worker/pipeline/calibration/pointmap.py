@@ -156,6 +156,7 @@ class BoxGeometryPointMap:
             params = replace(params, profile_iter=0, max_iter=self.edges.start_max_iter,
                              restarts=self.edges.start_restarts)  # fmt: skip
         fit = fit_box(mask > 0, params, weight)
+        start = fit.pose
         silhouette_pitch = fit.pose.pitch_deg
         edge: dict[str, float] = {}
         if self.edges is not None:
@@ -200,6 +201,8 @@ class BoxGeometryPointMap:
                 # the whole fitted pose (pitch, roll, yaw, distance m, u, v px, focal px), so
                 # that the box's silhouette can be redrawn (benches compare it to the truth)
                 "box_pose": _pose_list(fit.pose),
+                # and the silhouette fit the edges started from (``restarts`` begins there)
+                **({} if self.edges is None else {"silhouette_pose": _pose_list(start)}),
                 "box_corners_px": np.round(fit.pose.corners_px(), 1).tolist(),
             },
             model_mask=model_mask,

@@ -1,0 +1,89 @@
+"""Edge-fit restarts decide low-confidence box estimates (``restarts``, ``automatic.box_trust``).
+
+The rule's cases, and rendered tuning scenes (synthetic, ``scenes.WIDE`` seeds 52 and 2, 6
+frames): a right fit below the confidence threshold whose restarts agree (trusted), and one
+5.7° off whose restarts settle elsewhere (not trusted).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from worker.pipeline.calibration import calibrate_frames
+from worker.pipeline.calibration.automatic import (
+    AUTO_TRUST_CONFIDENCE,
+    RESTART_MAX_DEG,
+    RESTART_MAX_SHIFT_DEG,
+    RESTART_MIN_CONFIDENCE,
+    box_trust,
+    needs_restarts,
+)
+from worker.pipeline.calibration.box import BoxPose
+from worker.pipeline.calibration.restarts import (
+    RESTART_OFFSETS_DEG,
+    pose_of,
+    restart_poses,
+    restart_spread,
+)
+from worker.pipeline.calibration.scenes import WIDE, render_scene
+
+
+def test_restart_poses_move_only_the_pitch() -> None:
+    start = BoxPose(30.0, 1.0, 10.0, 0.8, 320.0, 200.0, 500.0, (640, 360))
+    refined = BoxPose(33.0, 1.5, 12.0, 0.9, 330.0, 190.0, 520.0, (640, 360))
+    poses = restart_poses(start, refined)
+    assert len(poses) == len(RESTART_OFFSETS_DEG) == 4
+    for pose, (which, offset) in zip(poses, RESTART_OFFSETS_DEG, strict=True):
+        base = start if which == "start" else refined
+        assert pose.pitch_deg == pytest.approx(base.pitch_deg + offset)
+        assert (pose.roll_deg, pose.yaw_deg, pose.u, pose.focal_px) == (
+            base.roll_deg, base.yaw_deg, base.u, base.focal_px)  # fmt: skip
+
+
+def test_pose_of_reads_the_details_list() -> None:
+    pose = pose_of([30.0, 1.0, 10.0, 0.8, 320.0, 200.0, 500.0], (640, 360))
+    assert pose == BoxPose(30.0, 1.0, 10.0, 0.8, 320.0, 200.0, 500.0, (640, 360))
+
+
+def test_restart_spread_is_the_furthest_restart() -> None:
+    assert restart_spread(30.0, [30.2, 29.5, 30.9]) == pytest.approx(0.9)
+    assert restart_spread(30.0, []) == float("inf")
+
+
+def test_rule_cases() -> None:
+    pinned, loose = RESTART_MAX_DEG - 0.5, RESTART_MAX_DEG + 0.5
+    far = RESTART_MAX_SHIFT_DEG + 0.5
+    assert needs_restarts(0.2, 1.0) and needs_restarts(RESTART_MIN_CONFIDENCE, -1.0)
+    assert not needs_restarts(0.6, 1.0)  # confident: trusted without them
+    assert not needs_restarts(RESTART_MIN_CONFIDENCE / 2, 0.0)  # the edges say next to nothing
+    assert not needs_restarts(0.2, -far)  # the edges dragged the pitch away from the silhouette
+    assert box_trust(0.2, 6, 6, 30.0, 2.0, None, pinned) == []
+    assert box_trust(0.2, 6, 6, 55.0, 2.0, None, pinned, 1.0) == []
+    refused = box_trust(0.2, 6, 6, 30.0, 2.0, None, loose)
+    assert len(refused) == 1 and f"settles up to {loose:.1f}° away" in refused[0]
+    assert box_trust(0.2, 6, 6, 30.0, 2.0) != []  # not measured: not trusted
+    assert box_trust(0.2, 6, 6, 30.0, 2.0, None, pinned, far) != []
+    assert box_trust(0.0, 6, 6, 30.0, 2.0, None, pinned) != []
+    assert box_trust(0.2, 2, 6, 30.0, 2.0, None, pinned) != []  # seen in too few frames
+    assert box_trust(0.2, 6, 6, 30.0, 14.0, None, pinned) != []  # implausible roll
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("seed", "trusted"), [(52, True), (2, False)])
+def test_low_confidence_fit_is_decided_by_its_restarts(seed: int, trusted: bool) -> None:
+    """Seed 52 (learned mask, 37°, confidence 0.49): 0.1° off, restarts within 0.1°. Seed 2
+    (learned mask, 21°, confidence 0.25): 5.7° off, restarts 2.4° apart."""
+    scene = render_scene(seed, WIDE, n_frames=6)
+    cal = calibrate_frames(list(enumerate(scene.frames)), "auto")
+    d = cal.details
+    assert cal.pitch_deg is not None and cal.confidence < AUTO_TRUST_CONFIDENCE
+    # all four run when they agree; the first one that settles too far away ends them
+    pitches = d["restart_pitches_deg"]
+    assert len(pitches) == 4 if trusted else abs(pitches[-1] - cal.pitch_deg) > RESTART_MAX_DEG
+    assert cal.trusted is trusted
+    assert (d["restart_spread_deg"] <= RESTART_MAX_DEG) is trusted
+    error = abs(cal.pitch_deg - scene.camera.pitch_deg)
+    if trusted:
+        assert error < 1.0 and "restarted 4 times, agrees within" in d["reason"]
+    else:
+        assert error > 3.0 and d["reason"].startswith("Not applied")

@@ -1,0 +1,76 @@
+"""Edge-fit restarts: whether the image's edges pin the box's pitch down, for low-confidence fits.
+
+A box estimate whose edge support is low (a wooden box on a wooden table, a coarse learned mask)
+may still be right: the support counts edge points, but what matters is whether the edges hold
+the pose in one place. ``refine_with_edges`` is started again from poses a few degrees of pitch
+off (``RESTART_OFFSETS_DEG``, around the silhouette fit it started from and around its result);
+where every restart comes back to the same pitch, the fit sits in the one basin the edges allow;
+where they settle elsewhere, the pitch was chance. Measured on the rendered tuning scenes
+(``bench/bench_calibration_trust.py``), it costs four edge refinements, so it runs only for
+estimates that fail on confidence alone (``automatic.needs_restarts``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+
+from worker.pipeline.calibration.box import BoxPose
+from worker.pipeline.calibration.boxedges import EdgeFitParams, refine_with_edges
+from worker.pipeline.calibration.boxfit import BoxFitParams
+
+# (which pose, pitch offset in degrees): the silhouette start ±6° (the edge search's coarse
+# basin) and its result ±4° (the fine one).
+RESTART_OFFSETS_DEG = (("start", -6.0), ("start", 6.0), ("refined", -4.0), ("refined", 4.0))
+
+
+def pose_of(values: Sequence[float], size: tuple[int, int]) -> BoxPose:
+    """A pose from its ``details`` list (pitch, roll, yaw, distance m, u, v px, focal px) and
+    the image's (W, H)."""
+    p = [float(v) for v in values]
+    return BoxPose(p[0], p[1], p[2], p[3], p[4], p[5], p[6], size)
+
+
+def restart_poses(start: BoxPose, refined: BoxPose) -> list[BoxPose]:
+    """The poses the restarts begin from: ``RESTART_OFFSETS_DEG`` applied to the silhouette
+    fit's pose (``start``) or the edge-refined one (``refined``)."""
+    base = {"start": start, "refined": refined}
+    return [replace(base[which], pitch_deg=base[which].pitch_deg + d)
+            for which, d in RESTART_OFFSETS_DEG]  # fmt: skip
+
+
+def restart_pitches(
+    image: np.ndarray,
+    box_mask: np.ndarray,
+    start: BoxPose,
+    refined: BoxPose,
+    edges: EdgeFitParams,
+    fit: BoxFitParams,
+    weight: np.ndarray | None = None,
+    stop_past_deg: float | None = None,
+) -> list[float]:
+    """Pitches (degrees) the edge refinement settles at from each of ``restart_poses``.
+
+    Args:
+        image: (h, w, 3) uint8 RGB the refinement matched edges on (the frames' median).
+        box_mask: (H, W) bool voted box mask; weight: (H, W) per-pixel trust, as for the fit.
+        start, refined: the silhouette fit's pose and the edge-refined one (full size).
+        edges, fit: the settings the refinement ran with.
+        stop_past_deg: stop after the first restart that settles further than this from
+            ``refined``'s pitch (the verdict is then known; each restart costs ~0.5 s);
+            None runs them all.
+    """
+    pitches: list[float] = []
+    for p in restart_poses(start, refined):
+        got = refine_with_edges(image, box_mask, p, edges, fit, weight).pose.pitch_deg
+        pitches.append(round(float(got), 3))
+        if stop_past_deg is not None and abs(pitches[-1] - refined.pitch_deg) > stop_past_deg:
+            break
+    return pitches
+
+
+def restart_spread(pitch_deg: float, pitches: list[float]) -> float:
+    """How far (degrees) the furthest restart settled from the estimate; inf with none."""
+    return max((abs(p - pitch_deg) for p in pitches), default=float("inf"))
