@@ -4,15 +4,28 @@ occlusion, before/after, on the tuned clips and on held-out clips no tuning saw.
 Clips are built from ../shared/media (see tests/pipeline/people_clips.py); the known answers are
 the patient analysed alone, pasted the same way. Prints tables; asserts nothing.
 
-    .venv/bin/python bench/bench_people.py [--occlusion] [--held-out]
+    .venv/bin/python bench/bench_people.py [--occlusion] [--held-out] [--h3] [--cache DIR]
 
-``--occlusion``: only the occlusion table; ``--held-out``: also the held-out set H2 (see
-``held_out_rows``; it was measured once, on 2026-12-15, and is no longer held out after that).
+``--occlusion``: only the occlusion table; ``--held-out``: also the set H2 (see
+``held_out_rows``; looked at 3 times on 2026-12-15: no longer held out); ``--h3``: the set H3
+(``h3_rows``, defined before the hand-ROI work of 2026-12-15 and looked at once after it, to
+judge that work, which was then not landed). ``--cache DIR``: keep the clean and "before"
+analyses of each clip (keyed by the clip's bytes and the parameters) in DIR, so a tuning loop
+re-runs only "after"; a cached clean analysis also pins where the occluders are pasted. The
+key holds the settings, not the code: empty DIR when code other than what is being tuned
+changes (filtering, kinematics). Off by default.
+
+Noise: any change to the hand search moves the tuned occlusion rows by several frames each,
+chaotically (the hand model's fit depends on the exact crop): the same code with the search
+square 1.38-1.42 shoulder widths instead of 1.4 gave 381-396 of the 451 "seen" frames valid.
+Judge a change paired over such perturbations, not on one run.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
+import pickle
 import sys
 import tempfile
 from pathlib import Path
@@ -112,6 +125,25 @@ def tracked(pose: PoseSequence) -> float:
     return float(((pose.hand_score >= 0.5) & (pose.body_visibility[:, arm] >= 0.5).all(1)).mean())
 
 
+CACHE: Path | None = None  # --cache DIR
+
+
+def _analyze(clip: Path, hand: Hand, params: analysis.AnalysisParams, cache: bool) -> Any:
+    """``analysis.analyze``, from ``CACHE`` when ``cache`` (a PoseError is returned, not
+    raised, so that it is cached too)."""
+    key = hashlib.sha1(clip.read_bytes() + repr((hand, params)).encode()).hexdigest()
+    path = CACHE / f"{key}.pkl" if CACHE and cache else None
+    if path and path.is_file():
+        return pickle.loads(path.read_bytes())
+    try:
+        r: Any = analysis.analyze(clip, hand, params)
+    except PoseError as exc:  # "never tracked together": nothing valid
+        r = exc
+    if path:
+        path.write_bytes(pickle.dumps(r))
+    return r
+
+
 def _seen_valid(a: kinematics.Angles, seen: np.ndarray) -> str:
     return f"{a.valid[seen].mean():.2f}" if seen.any() else "-"
 
@@ -130,7 +162,7 @@ def occlusion_rows(
     after = analysis.AnalysisParams(video=vp)
     before = analysis.AnalysisParams(video=vp, people=False, max_hand_gap_frames=0,
                                      backend_options=BEFORE.backend_options)  # fmt: skip
-    clean = analysis.analyze(pc.write(tmp / "clean.mp4", frames, fps), hand, after)
+    clean = _analyze(pc.write(tmp / "clean.mp4", frames, fps), hand, after, True)
     spec = pc.occluders(clean.pose)
     for name, like, colour in extra:
         spec[name] = (*spec[like][:4], colour)
@@ -149,9 +181,8 @@ def occlusion_rows(
         clip = pc.write(tmp / f"{name}.mp4", occ, fps)
         row = [f"{label} {name}"]
         for params in (before, after):
-            try:
-                r = analysis.analyze(clip, hand, params)
-            except PoseError:  # "never tracked together": nothing valid
+            r = _analyze(clip, hand, params, params is before)
+            if isinstance(r, PoseError):
                 row += ["0.00", "0.00 (no track)"]
                 continue
             row += [f"{tracked(r.pose):.2f}", f"{r.angles.valid.mean():.2f}"]
@@ -192,7 +223,7 @@ def composites() -> None:
         print(f"{r[0]:<14}{r[1]:>14}{r[2]:>11}{r[3]:>7}{r[4]:>14}{r[5]:>11}{r[6]:>7}   {r[7]}")
 
 
-def occlusion(held_out: bool) -> None:
+def occlusion(held_out: bool, h3: bool = False) -> None:
     tmp = Path(tempfile.mkdtemp(prefix="bbt-people-"))
     print("\nOcclusion: tracked = hand measured and arm seen; valid = after kinematics (all")
     print("frames); seen = valid after on the frames the clean clip measures where the occluder")
@@ -215,6 +246,8 @@ def occlusion(held_out: bool) -> None:
         print_rows(occlusion_rows(label, frames, fps, tmp))
     if held_out:
         print_rows(held_out_rows(tmp))
+    if h3:
+        print_rows(h3_rows(tmp))
 
 
 def held_out_rows(tmp: Path) -> list[list[str]]:
@@ -227,13 +260,40 @@ def held_out_rows(tmp: Path) -> list[list[str]]:
     return occlusion_rows("H2 mirrored (held out)", frames, 15.0, tmp, "left", extra)
 
 
+def h3_rows(tmp: Path) -> list[list[str]]:
+    """H3, defined on 2026-12-15 before the hand-ROI work and looked at once after it, on clip
+    geometries no tuning used (chosen before looking): the seated clip mirrored, upscaled 3x
+    (780x714, not the tuned 2x), 10 fps, the left hand tested; and the thumbs clip 0.5-7.5 s at
+    12 fps, shrunk to 640x360 (a smaller hand than any tuned clip), the right hand tested.
+    Both with the light brace too. The thumbs frames overlap windows tuned on at other sizes
+    and rates: the media folder holds no other clip where the pose finds an arm.
+
+    Looked at once (2026-12-15, 14:40 UTC, filtering as of 13:56): with the code kept, valid on
+    the "seen" frames: seated brace 0.94 of 51, bar 0.98 of 50, block 0.92 of 50, light brace
+    0.94 of 51; thumbs brace 0.91 of 57, bar 0.56, block 0.82, light brace 0.60 (on the 14 with
+    elbow and wrist in the picture: 0.86, 0.79, 0.57, 1.00)."""
+    extra = (("brace light", "brace", (215, 200, 175)),)
+    seated = pc.read_frames(MEDIA / "seated_reach_grasp_cube_aruco.mp4", 10.0, 5.5)
+    seated = [cv2.resize(np.ascontiguousarray(cv2.flip(f, 1)), (780, 714),
+                         interpolation=cv2.INTER_CUBIC) for f in seated]  # fmt: skip
+    small = pc.read_frames(MEDIA / "upper_body_thumbs_up_720p.mp4", 12.0, 7.0, 0.5)
+    small = [cv2.resize(f, (640, 360), interpolation=cv2.INTER_AREA) for f in small]
+    rows = occlusion_rows("H3 seated mirrored 3x", seated, 10.0, tmp, "left", extra)
+    return rows + occlusion_rows("H3 thumbs 640x360 12fps", small, 12.0, tmp, "right", extra)
+
+
 def main() -> None:
     if not MEDIA.is_dir():
         sys.exit(f"media folder not found at {MEDIA}")
-    args = set(sys.argv[1:])
+    global CACHE
+    argv = sys.argv[1:]
+    if "--cache" in argv:
+        CACHE = Path(argv[argv.index("--cache") + 1])
+        CACHE.mkdir(parents=True, exist_ok=True)
+    args = set(argv)
     if "--occlusion" not in args:
         composites()
-    occlusion("--held-out" in args)
+    occlusion("--held-out" in args, "--h3" in args)
 
 
 if __name__ == "__main__":
