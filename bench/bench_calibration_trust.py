@@ -20,15 +20,21 @@ not only the borderline ones (every frame fitted, no early stop), so that the js
 (written as each scene is measured) can re-score other rules offline; the job's own edge-fit
 restarts (``restarts``, low confidence only) are in the rows too (``restart_spread``; the job
 stops them at the first that settles more than ``RESTART_MAX_DEG`` away, so a spread above it
-is a lower bound: rows dumped before that, /tmp/calib/*.jsonl of 2026-12-15, ran all four).
+is a lower bound, and a borderline scene runs two: rows dumped before that, /tmp/calib/*.jsonl
+of 2026-12-15, ran all four).
+``--restart-all`` runs the four restarts (no early stop, ``all_restarts``) on every scene under
+the threshold that passes the other rules, the spread-trusted ones too (``restart_all``,
+``restart_all_pitches``); ``--seeds`` measures the listed tuning seeds instead of a range.
 
     .venv/bin/python bench/bench_calibration_trust.py [--tune 80] [--held-out 40] [--frames 6]
         [--held-out-start 100000] [--no-edges] [--jsonl rows.jsonl] [--spread-all]
+        [--restart-all] [--seeds 74,76,81]
 
 ``--held-out-start`` picks another held-out block (seeds 100000-100199 have been looked at
 several times, by several sessions; 100200-100279 once, with ``automatic.support_ramp``;
 100280-100359 once, with the spread measured by the job, on 2026-12-15; 100360-100439 once,
-with the edge-fit restarts (``restarts``), on 2026-12-15; 100440 on are fresh);
+with the edge-fit restarts (``restarts``), on 2026-12-15; 100440-100519 once, with two restarts
+for a borderline estimate (``automatic.BAND_RESTARTS``), on 2026-12-15; 100520 on are fresh);
 ``--no-edges`` switches the box fit's edge refinement off (the silhouette fit alone, as before
 ``boxedges``).
 """
@@ -49,8 +55,11 @@ import numpy as np
 from worker.pipeline.calibration import CalibrationParams, calibrate_frames
 from worker.pipeline.calibration.automatic import AUTO_TRUST_CONFIDENCE, box_trust, needs_spread
 from worker.pipeline.calibration.box import BoxPose
-from worker.pipeline.calibration.boxfit import render_silhouette
+from worker.pipeline.calibration.boxedges import EdgeFitParams
+from worker.pipeline.calibration.boxfit import BoxFitParams, render_silhouette
+from worker.pipeline.calibration.frames import still_image
 from worker.pipeline.calibration.masks import ConsensusParams, consensus, create_segmenter, iou
+from worker.pipeline.calibration.restarts import pose_of, restart_pitches, restart_spread
 from worker.pipeline.calibration.scenes import WIDE, Scene, render_scene
 from worker.pipeline.calibration.spread import frame_pitch_spread
 from worker.pipeline.calibration.wood import WoodColorParams, in_wood_band
@@ -92,6 +101,29 @@ def borderline_spread(scene: Scene, full: bool = False) -> tuple[float, list[flo
     return spread, pitches, time.perf_counter() - t0
 
 
+def all_restarts(scene: Scene, details: dict[str, Any]) -> tuple[float, list[float], float]:
+    """The edge-fit restarts as ``methods._edge_restarts`` runs them (same voted mask, per-pixel
+    weight and still image, the box method's default fit settings) but all four, whatever they
+    give: (spread degrees, the pitches, seconds of the refinements)."""
+    h, w = scene.frames[0].shape[:2]
+    scale = min(1.0, 480 / max(h, w))  # CalibrationParams.consensus_px
+    small = (max(1, round(w * scale)), max(1, round(h * scale)))
+    seg = create_segmenter("wood_color")
+    masks = [cv2.resize(seg.segment(f), small, interpolation=cv2.INTER_NEAREST)
+             for f in scene.frames]  # fmt: skip
+    con = consensus(masks, ConsensusParams())
+    agree = (np.asarray(masks, np.uint8)[con.kept] > 0) == con.box
+    weight = np.clip((agree.mean(axis=0) - 0.5) / 0.5, 0.0, 1.0).astype(np.float32)
+    weight = cv2.resize(weight, (w, h), interpolation=cv2.INTER_LINEAR)  # agreement_full 1.0
+    still = still_image([scene.frames[i] for i in np.flatnonzero(con.kept)], 640)
+    box_mask = cv2.resize(con.mask, (w, h), interpolation=cv2.INTER_NEAREST) > 0
+    start, refined = (pose_of(details[k], (w, h)) for k in ("silhouette_pose", "box_pose"))
+    t0 = time.perf_counter()
+    pitches = restart_pitches(still, box_mask, start, refined, EdgeFitParams(), BoxFitParams(),
+                              weight, stop_past_deg=None)  # fmt: skip
+    return restart_spread(refined.pitch_deg, pitches), pitches, time.perf_counter() - t0
+
+
 def bucket(row: dict[str, Any], threshold: float) -> str:
     """The one failure bucket of a measured scene (``BUCKETS``)."""
     if "failed" in row:
@@ -104,10 +136,15 @@ def bucket(row: dict[str, Any], threshold: float) -> str:
 
 
 def measure(
-    seed: int, n_frames: int, params: CalibrationParams | None = None, spread_all: bool = False
+    seed: int,
+    n_frames: int,
+    params: CalibrationParams | None = None,
+    spread_all: bool = False,
+    restart_all: bool = False,
 ) -> dict[str, Any]:
     """One scene's row; ``spread_all``: the per-frame spread of every untrusted-by-confidence
-    scene (for re-scoring other rules offline), not only of borderline ones."""
+    scene (for re-scoring other rules offline), not only of borderline ones; ``restart_all``:
+    all four edge-fit restarts of every one of them (``all_restarts``)."""
     scene = render_scene(seed, WIDE, n_frames=n_frames)
     truth_p, truth_r = scene.camera.pitch_deg, scene.camera.roll_deg
     row: dict[str, Any] = {"seed": seed, "pitch": truth_p, "roll": truth_r,
@@ -135,6 +172,10 @@ def measure(
     ):
         deg, pitches, secs = borderline_spread(scene, spread_all)
         spread = {"spread": deg, "frame_pitches": pitches, "spread_s": secs}
+    low = cal.confidence < AUTO_TRUST_CONFIDENCE
+    if not others and restart_all and low and "silhouette_pose" in d:
+        deg, pitches, secs = all_restarts(scene, d)
+        spread |= {"restart_all": deg, "restart_all_pitches": pitches, "restart_all_s": secs}
     rule = box_trust(cal.confidence, d["frames_kept"], d["frames_used"], cal.pitch_deg,
                      cal.roll_deg, spread.get("spread"), d.get("restart_spread_deg"))  # fmt: skip
     return (
@@ -142,6 +183,7 @@ def measure(
         | spread
         | {
             "trusted": not rule,
+            "job_trusted": cal.trusted,  # the job's own verdict (the same, unless rows re-score)
             "est_pitch": cal.pitch_deg,
             "est_roll": cal.roll_deg,
             "err": abs(cal.pitch_deg - truth_p),
@@ -260,6 +302,9 @@ def main() -> None:
     ap.add_argument("--jsonl", type=Path, default=None, help="also write every row here")
     ap.add_argument("--spread-all", action="store_true",
                     help="per-frame spread of all scenes under the threshold")  # fmt: skip
+    ap.add_argument("--restart-all", action="store_true",
+                    help="all four edge-fit restarts of scenes under the threshold")  # fmt: skip
+    ap.add_argument("--seeds", default=None, help="comma-separated tuning seeds (not a range)")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     params = CalibrationParams(point_map_options=(("edges", None),)) if args.no_edges else None
@@ -267,16 +312,19 @@ def main() -> None:
     # each row is written as soon as it is measured: a long run stopped early keeps its rows
     fh = args.jsonl.open("w") if args.jsonl else None
 
-    def run(name: str, seeds: range) -> list[dict[str, Any]]:
+    def run(name: str, seeds: range | list[int]) -> list[dict[str, Any]]:
         rows = []
         for s in seeds:
-            rows.append(measure(s, args.frames, params, args.spread_all))
+            rows.append(measure(s, args.frames, params, args.spread_all, args.restart_all))
             if fh:
                 fh.write(json.dumps({"set": name, **rows[-1]}) + "\n")
                 fh.flush()
         return rows
 
-    tune = run("tune", range(args.tune_from, args.tune))
+    seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else None
+    if seeds and max(seeds) >= HELD_OUT_BASE:
+        raise SystemExit("--seeds takes tuning seeds only (under 100000)")
+    tune = run("tune", seeds or range(args.tune_from, args.tune))
     held = run("held_out", range(start, start + args.held_out))
     if fh:
         fh.close()

@@ -12,11 +12,13 @@ import pytest
 from worker.pipeline.calibration import calibrate_frames
 from worker.pipeline.calibration.automatic import (
     AUTO_TRUST_CONFIDENCE,
+    BAND_RESTARTS,
     RESTART_MAX_DEG,
     RESTART_MAX_SHIFT_DEG,
     RESTART_MIN_CONFIDENCE,
     box_trust,
     needs_restarts,
+    restart_count,
 )
 from worker.pipeline.calibration.box import BoxPose
 from worker.pipeline.calibration.restarts import (
@@ -68,22 +70,30 @@ def test_rule_cases() -> None:
     assert box_trust(0.2, 6, 6, 30.0, 14.0, None, pinned) != []  # implausible roll
 
 
+def test_borderline_estimates_run_fewer_restarts() -> None:
+    """The spread already ran for a borderline one: the silhouette start ±6° only (time)."""
+    assert restart_count(0.4) == BAND_RESTARTS == 2 and restart_count(0.2) == 4
+    assert [which for which, _ in RESTART_OFFSETS_DEG[:BAND_RESTARTS]] == ["start", "start"]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(("seed", "trusted"), [(52, True), (2, False)])
 def test_low_confidence_fit_is_decided_by_its_restarts(seed: int, trusted: bool) -> None:
-    """Seed 52 (learned mask, 37°, confidence 0.49): 0.1° off, restarts within 0.1°. Seed 2
-    (learned mask, 21°, confidence 0.25): 5.7° off, restarts 2.4° apart."""
+    """Seed 52 (learned mask, 37°, confidence 0.49, borderline, its single frames 3.8° apart):
+    0.1° off, its two restarts within 0.1°. Seed 2 (learned mask, 21°, confidence 0.25): 5.7°
+    off, restarts 2.4° apart."""
     scene = render_scene(seed, WIDE, n_frames=6)
     cal = calibrate_frames(list(enumerate(scene.frames)), "auto")
     d = cal.details
     assert cal.pitch_deg is not None and cal.confidence < AUTO_TRUST_CONFIDENCE
-    # all four run when they agree; the first one that settles too far away ends them
-    pitches = d["restart_pitches_deg"]
-    assert len(pitches) == 4 if trusted else abs(pitches[-1] - cal.pitch_deg) > RESTART_MAX_DEG
+    # all of them run when they agree; the first one that settles too far away ends them
+    pitches, count = d["restart_pitches_deg"], restart_count(cal.confidence)
+    assert count == (BAND_RESTARTS if trusted else 4)
+    assert len(pitches) == count if trusted else abs(pitches[-1] - cal.pitch_deg) > RESTART_MAX_DEG
     assert cal.trusted is trusted
     assert (d["restart_spread_deg"] <= RESTART_MAX_DEG) is trusted
     error = abs(cal.pitch_deg - scene.camera.pitch_deg)
     if trusted:
-        assert error < 1.0 and "restarted 4 times, agrees within" in d["reason"]
+        assert error < 1.0 and f"restarted {count} times, agrees within" in d["reason"]
     else:
         assert error > 3.0 and d["reason"].startswith("Not applied")

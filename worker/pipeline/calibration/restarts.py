@@ -7,7 +7,8 @@ off (``RESTART_OFFSETS_DEG``, around the silhouette fit it started from and arou
 where every restart comes back to the same pitch, the fit sits in the one basin the edges allow;
 where they settle elsewhere, the pitch was chance. Measured on the rendered tuning scenes
 (``bench/bench_calibration_trust.py``), it costs four edge refinements, so it runs only for
-estimates that fail on confidence alone (``automatic.needs_restarts``).
+estimates that fail on confidence alone (``automatic.needs_restarts``), and only the first two
+for a borderline one whose per-frame spread ran first (``automatic.restart_count``).
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ def restart_pitches(
     fit: BoxFitParams,
     weight: np.ndarray | None = None,
     stop_past_deg: float | None = None,
+    count: int = len(RESTART_OFFSETS_DEG),
 ) -> list[float]:
     """Pitches (degrees) the edge refinement settles at from each of ``restart_poses``.
 
@@ -61,9 +63,10 @@ def restart_pitches(
         stop_past_deg: stop after the first restart that settles further than this from
             ``refined``'s pitch (the verdict is then known; each restart costs ~0.5 s);
             None runs them all.
+        count: run only the first ``count`` of ``restart_poses`` (``automatic.restart_count``).
     """
     pitches: list[float] = []
-    for p in restart_poses(start, refined):
+    for p in restart_poses(start, refined)[:count]:
         got = refine_with_edges(image, box_mask, p, edges, fit, weight).pose.pitch_deg
         pitches.append(round(float(got), 3))
         if stop_past_deg is not None and abs(pitches[-1] - refined.pitch_deg) > stop_past_deg:
