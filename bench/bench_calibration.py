@@ -4,8 +4,8 @@ Makes a 1080p clip from a rendered BBT scene (synthetic: the patient's arm movin
 runs the calibration stage on it as a job does (``analyze_file.calibrate``: the box, then the
 marker when the box is not trusted; sampled frames: at most 30, decoded through
 decode.iter_frames), plus what a borderline or low-confidence box estimate adds (the per-frame
-spread and then ``automatic.BAND_RESTARTS`` edge-fit restarts, or all four restarts), timed as
-if this one needed them,
+spread, the first ``automatic.RESTART_COUNT`` edge-fit restarts, or both; all four restarts, run
+before 2026-12-15, are timed for comparison), as if this one needed them,
 and times the pose backend on a sample of the same frames, scaled to the whole recording.
 
     .venv/bin/python bench/bench_calibration.py [--seconds 60] [--pose-frames 30] [--seed 5]
@@ -30,7 +30,7 @@ import numpy as np
 from worker.pipeline import decode, video
 from worker.pipeline.analyze_file import calibrate
 from worker.pipeline.calibration import CalibrationParams, calibrate_video
-from worker.pipeline.calibration.automatic import BAND_RESTARTS
+from worker.pipeline.calibration.automatic import RESTART_COUNT
 from worker.pipeline.calibration.boxedges import EdgeFitParams
 from worker.pipeline.calibration.boxfit import BoxFitParams
 from worker.pipeline.calibration.boxnet import segment_box_net
@@ -115,12 +115,13 @@ def main() -> None:
         d = box.details
         poses = [pose_of(d[k], size) for k in ("silhouette_pose", "box_pose")]
         t0 = time.perf_counter()
-        restarts = restart_pitches(still, full, *poses, EdgeFitParams(), BoxFitParams())
+        restarts = restart_pitches(still, full, *poses, EdgeFitParams(), BoxFitParams(),
+                                   count=RESTART_COUNT)  # fmt: skip
         restart_s = time.perf_counter() - t0
-        # a borderline one whose spread failed runs only the first BAND_RESTARTS of them
+        # all four, as a low-confidence one ran them before 2026-12-15 (for comparison)
         t0 = time.perf_counter()
-        restart_pitches(still, full, *poses, EdgeFitParams(), BoxFitParams(), count=BAND_RESTARTS)
-        band_s = time.perf_counter() - t0
+        four = restart_pitches(still, full, *poses, EdgeFitParams(), BoxFitParams())
+        four_s = time.perf_counter() - t0
 
         est = create_estimator(args.backend)
         frames = [f.rgb for f in decode.iter_frames(clip, info, stop_index=args.pose_frames)]
@@ -157,7 +158,7 @@ def main() -> None:
         ),
         ("  calibration + spread check / pose", f"{100 * (calib_s + spread_s) / pose_s:.1f} %"),
         (
-            f"edge-fit restarts s ({len(restarts)} refinements, low confidence only)",
+            f"edge-fit restarts s ({len(restarts)} refinements, confidence < 0.5)",
             f"{restart_s:.2f} (furthest {restart_spread(poses[1].pitch_deg, restarts):.2f}°)",
         ),
         (
@@ -165,8 +166,12 @@ def main() -> None:
             f"{100 * (calib_s + restart_s) / pose_s:.1f} %",
         ),
         (
-            f"  calibration + spread + {BAND_RESTARTS} restarts / pose (borderline, spread failed)",
-            f"{100 * (calib_s + spread_s + band_s) / pose_s:.1f} %  ({band_s:.2f} s restarts)",
+            "  calibration + spread + restarts / pose (borderline, spread failed)",
+            f"{100 * (calib_s + spread_s + restart_s) / pose_s:.1f} %",
+        ),
+        (
+            f"  calibration + all {len(four)} restarts / pose (not run since 2026-12-15)",
+            f"{100 * (calib_s + four_s) / pose_s:.1f} %  ({four_s:.2f} s restarts)",
         ),
     ]
     width = max(len(k) for k, _ in rows)

@@ -20,8 +20,8 @@ not only the borderline ones (every frame fitted, no early stop), so that the js
 (written as each scene is measured) can re-score other rules offline; the job's own edge-fit
 restarts (``restarts``, low confidence only) are in the rows too (``restart_spread``; the job
 stops them at the first that settles more than ``RESTART_MAX_DEG`` away, so a spread above it
-is a lower bound, and a borderline scene runs two: rows dumped before that, /tmp/calib/*.jsonl
-of 2026-12-15, ran all four).
+is a lower bound, and every scene runs two, ``automatic.RESTART_COUNT``: rows dumped before
+that, /tmp/calib/*.jsonl of 2026-12-15, ran all four).
 ``--restart-all`` runs the four restarts (no early stop, ``all_restarts``) on every scene under
 the threshold that passes the other rules, the spread-trusted ones too (``restart_all``,
 ``restart_all_pitches``); ``--seeds`` measures the listed tuning seeds instead of a range.
@@ -34,7 +34,8 @@ the threshold that passes the other rules, the spread-trusted ones too (``restar
 several times, by several sessions; 100200-100279 once, with ``automatic.support_ramp``;
 100280-100359 once, with the spread measured by the job, on 2026-12-15; 100360-100439 once,
 with the edge-fit restarts (``restarts``), on 2026-12-15; 100440-100519 once, with two restarts
-for a borderline estimate (``automatic.BAND_RESTARTS``), on 2026-12-15; 100520 on are fresh);
+for a borderline estimate, on 2026-12-15; 100520-100599 once, with two restarts for every
+estimate (``automatic.RESTART_COUNT``), on 2026-12-15; 100600 on are fresh);
 ``--no-edges`` switches the box fit's edge refinement off (the silhouette fit alone, as before
 ``boxedges``).
 """

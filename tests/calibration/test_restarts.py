@@ -12,13 +12,12 @@ import pytest
 from worker.pipeline.calibration import calibrate_frames
 from worker.pipeline.calibration.automatic import (
     AUTO_TRUST_CONFIDENCE,
-    BAND_RESTARTS,
+    RESTART_COUNT,
     RESTART_MAX_DEG,
     RESTART_MAX_SHIFT_DEG,
     RESTART_MIN_CONFIDENCE,
     box_trust,
     needs_restarts,
-    restart_count,
 )
 from worker.pipeline.calibration.box import BoxPose
 from worker.pipeline.calibration.restarts import (
@@ -70,10 +69,11 @@ def test_rule_cases() -> None:
     assert box_trust(0.2, 6, 6, 30.0, 14.0, None, pinned) != []  # implausible roll
 
 
-def test_borderline_estimates_run_fewer_restarts() -> None:
-    """The spread already ran for a borderline one: the silhouette start ±6° only (time)."""
-    assert restart_count(0.4) == BAND_RESTARTS == 2 and restart_count(0.2) == 4
-    assert [which for which, _ in RESTART_OFFSETS_DEG[:BAND_RESTARTS]] == ["start", "start"]
+def test_two_restarts_from_the_silhouette_start() -> None:
+    """Every estimate runs the silhouette start ±6° only (time: the spread may have run too)."""
+    assert RESTART_COUNT == 2
+    assert [d for _, d in RESTART_OFFSETS_DEG[:RESTART_COUNT]] == [-6.0, 6.0]
+    assert [which for which, _ in RESTART_OFFSETS_DEG[:RESTART_COUNT]] == ["start", "start"]
 
 
 @pytest.mark.slow
@@ -81,14 +81,14 @@ def test_borderline_estimates_run_fewer_restarts() -> None:
 def test_low_confidence_fit_is_decided_by_its_restarts(seed: int, trusted: bool) -> None:
     """Seed 52 (learned mask, 37°, confidence 0.49, borderline, its single frames 3.8° apart):
     0.1° off, its two restarts within 0.1°. Seed 2 (learned mask, 21°, confidence 0.25): 5.7°
-    off, restarts 2.4° apart."""
+    off, its first restart 2.4° away (the same with two restarts as with four)."""
     scene = render_scene(seed, WIDE, n_frames=6)
     cal = calibrate_frames(list(enumerate(scene.frames)), "auto")
     d = cal.details
     assert cal.pitch_deg is not None and cal.confidence < AUTO_TRUST_CONFIDENCE
     # all of them run when they agree; the first one that settles too far away ends them
-    pitches, count = d["restart_pitches_deg"], restart_count(cal.confidence)
-    assert count == (BAND_RESTARTS if trusted else 4)
+    pitches, count = d["restart_pitches_deg"], RESTART_COUNT
+    assert len(pitches) <= count
     assert len(pitches) == count if trusted else abs(pitches[-1] - cal.pitch_deg) > RESTART_MAX_DEG
     assert cal.trusted is trusted
     assert (d["restart_spread_deg"] <= RESTART_MAX_DEG) is trusted

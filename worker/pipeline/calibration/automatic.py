@@ -15,7 +15,7 @@ result in [0, 1] and says whether it is ``trusted``:
   ``BOX_MAX_SPREAD_DEG``, when the caller measured it); a lower one is enough when the edge fit
   restarted from poses a few degrees off comes back to the same pitch (``restarts``, within
   ``RESTART_MAX_DEG``: the edges pin the pose down) and moved it little from the silhouette's
-  (a borderline one whose single frames disagree: the first ``BAND_RESTARTS`` restarts);
+  (the first ``RESTART_COUNT`` restarts);
 - marker: found in at least ``MIN_KEPT_FRAMES`` frames and half of those searched, its per-frame
   pitch steady (spread <= ``MARKER_MAX_SPREAD_DEG``), an unambiguous pose, and a plausible camera.
 
@@ -97,20 +97,23 @@ MARKER_MAX_AMBIGUITY = 0.85
 RESTART_MAX_DEG = 1.0
 RESTART_MAX_SHIFT_DEG = 3.0
 RESTART_MIN_CONFIDENCE = 0.05
-# A borderline estimate whose single frames disagree has already paid for the spread's fits: it
-# restarts only from the silhouette fit ±6° (the first BAND_RESTARTS of ``restarts``), so that
-# the worst case (spread, then restarts) stays within the 10 % of pose time a calibration may take
-# (``bench/bench_calibration.py``). Chosen on tuning seeds 0-357 and 400-559 (518 scenes, all
-# four restarts of every borderline scene measured: ``bench_calibration_trust.py --restart-all``;
-# no held-out seed): 380 trusted (376 with four), p95 2.1°, max 3.8°, the same seven over 3° as
-# with four. Tried and not kept: the restarts instead of the spread in the band (one check):
-# 373 trusted (it refuses two right ones the spread trusted, 1.2° and 2.4° apart, and one 3.7°
-# off), 376-378 only with a band limit of 1.1-1.3°; one restart, or any other pair but
-# (start -6°, refined +4°) (378, safe): a 6.9° or 9.2° error let in. Timed (bench, load 2.9):
-# spread then two restarts 9.6 % of pose time, four restarts 9.9 % (spread then four: 12 %).
-# Held-out seeds 100440-100519, looked at once: 60 of 80 trusted (50 on confidence, 10 on the
-# restarts, 5 of those borderline on two), median 0.6°, p95 2.0°, max 2.4°.
-BAND_RESTARTS = 2
+# Every estimate the restarts decide runs only the first RESTART_COUNT of ``restarts`` (the
+# silhouette fit ±6°, each stopping the rest once it settles more than RESTART_MAX_DEG away), so
+# that the worst case (a borderline one: spread, then restarts) stays within the 10 % of pose time
+# a calibration may take (``bench/bench_calibration.py``). Chosen on tuning seeds 0-357 and
+# 400-559 (518 scenes, all four restarts of every scene that needs them measured:
+# ``bench_calibration_trust.py --restart-all``; no held-out seed): 381 trusted (four below the
+# band and two in it: 380; four everywhere: 376), median 0.6°, p95 2.1°, max 3.8°, the same seven
+# over 3° as with four. The wrong fit (> 4° off) nearest to passing, 9.2° off, restarts 1.5° apart
+# with two (1.7° with four); the next, 5.7° off, 2.4° with either. Not kept: one restart, or any
+# other pair but (start -6°, refined +4°) (381 too): a 5.0-9.2° error let in; the restarts
+# instead of the spread in the band: 373. Timed (bench, load 2.9, pose 25 ms/frame): two
+# restarts 7.3 % of pose time (four: 9.8 %), spread then two 9.6 %. Held-out seeds
+# 100440-100519, looked at once with two in the band only: 60 of 80 trusted, median 0.6°, p95
+# 2.0°, max 2.4°; 100520-100599, looked at once with two everywhere: 61 of 80 (56 on confidence,
+# 2 on the spread, 3 on the restarts, those within 0.6°), median 0.5°, p95 1.8°, max 4.9° (on
+# confidence alone).
+RESTART_COUNT = 2
 
 # The range a BBT camera uses: level to steeply down, nearly level side to side. A few degrees
 # of slack keep an accurate estimate at the edge of the range from being refused.
@@ -161,12 +164,6 @@ def needs_restarts(confidence: float, silhouette_shift_deg: float) -> bool:
     """
     return (RESTART_MIN_CONFIDENCE <= confidence < AUTO_TRUST_CONFIDENCE
             and abs(silhouette_shift_deg) <= RESTART_MAX_SHIFT_DEG)  # fmt: skip
-
-
-def restart_count(confidence: float) -> int:
-    """How many of the edge-fit restarts (``restarts.RESTART_OFFSETS_DEG``) a box estimate of
-    this confidence runs: ``BAND_RESTARTS`` when borderline (the spread ran first), else four."""
-    return BAND_RESTARTS if needs_spread(confidence) else 4
 
 
 def box_trust(

@@ -25,6 +25,7 @@ import numpy as np
 from worker.pipeline import video
 from worker.pipeline.calibration.automatic import (
     BOX_MAX_SPREAD_DEG,
+    RESTART_COUNT,
     RESTART_MAX_DEG,
     TOLERANCE_FULL_DEG,
     box_confidence,
@@ -34,7 +35,6 @@ from worker.pipeline.calibration.automatic import (
     marker_trust,
     needs_restarts,
     needs_spread,
-    restart_count,
     support_ramp,
     verdict,
 )
@@ -245,7 +245,7 @@ def _edge_restarts(
     """(spread degrees, pitches) of the edge fit restarted from poses a few degrees off
     (``restarts``), for an estimate that fails on confidence alone and that the restarts could
     decide (``needs_restarts``); None otherwise, or when the source fits no edges (it costs
-    one edge refinement per restart: ``restart_count``)."""
+    one edge refinement per restart, ``RESTART_COUNT`` at most)."""
     edges = getattr(source, "edges", None)
     if edges is None or "silhouette_pose" not in details:
         return None
@@ -255,7 +255,7 @@ def _edge_restarts(
 
     start, refined = pose_of(details["silhouette_pose"], size), pose_of(details["box_pose"], size)
     pitches = restart_pitches(still, box_mask, start, refined, edges, source.params, weight,
-                              RESTART_MAX_DEG, restart_count(confidence))  # fmt: skip
+                              RESTART_MAX_DEG, RESTART_COUNT)  # fmt: skip
     return restart_spread(refined.pitch_deg, pitches), pitches
 
 

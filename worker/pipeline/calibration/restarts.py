@@ -6,9 +6,9 @@ the pose in one place. ``refine_with_edges`` is started again from poses a few d
 off (``RESTART_OFFSETS_DEG``, around the silhouette fit it started from and around its result);
 where every restart comes back to the same pitch, the fit sits in the one basin the edges allow;
 where they settle elsewhere, the pitch was chance. Measured on the rendered tuning scenes
-(``bench/bench_calibration_trust.py``), it costs four edge refinements, so it runs only for
-estimates that fail on confidence alone (``automatic.needs_restarts``), and only the first two
-for a borderline one whose per-frame spread ran first (``automatic.restart_count``).
+(``bench/bench_calibration_trust.py``, which can run all four), each costs an edge refinement,
+so it runs only for estimates that fail on confidence alone (``automatic.needs_restarts``), and
+only the first two (``automatic.RESTART_COUNT``: the silhouette start ±6° tell as much).
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ def restart_pitches(
         stop_past_deg: stop after the first restart that settles further than this from
             ``refined``'s pitch (the verdict is then known; each restart costs ~0.5 s);
             None runs them all.
-        count: run only the first ``count`` of ``restart_poses`` (``automatic.restart_count``).
+        count: run only the first ``count`` of ``restart_poses`` (``automatic.RESTART_COUNT``).
     """
     pitches: list[float] = []
     for p in restart_poses(start, refined)[:count]:
