@@ -54,7 +54,12 @@ import cv2
 import numpy as np
 
 from worker.pipeline.calibration import CalibrationParams, calibrate_frames
-from worker.pipeline.calibration.automatic import AUTO_TRUST_CONFIDENCE, box_trust, needs_spread
+from worker.pipeline.calibration.automatic import (
+    AUTO_TRUST_CONFIDENCE,
+    BOX_MAX_SPREAD_DEG,
+    box_trust,
+    needs_spread,
+)
 from worker.pipeline.calibration.box import BoxPose
 from worker.pipeline.calibration.boxedges import EdgeFitParams
 from worker.pipeline.calibration.boxfit import BoxFitParams, render_silhouette
@@ -85,20 +90,26 @@ def segmentation_iou(scene: Scene) -> float:
     return iou(con.box, scene.mask > 0)
 
 
-def borderline_spread(scene: Scene, full: bool = False) -> tuple[float, list[float], float]:
-    """The per-frame pitch spread as ``methods.auto_calibration`` measures it (same masks at
-    its working resolution, same kept frames): (degrees, the pitches, seconds of the fits);
-    ``full``: fit every frame (no early stop above the limit), for re-scoring offline."""
+def _job_masks(scene: Scene) -> tuple[list[np.ndarray], Any, tuple[int, int]]:
+    """The colour masks at the job's working resolution, their consensus, and the frame (W, H),
+    as ``methods.auto_calibration`` makes them."""
     h, w = scene.frames[0].shape[:2]
     scale = min(1.0, 480 / max(h, w))  # CalibrationParams.consensus_px
     small = (max(1, round(w * scale)), max(1, round(h * scale)))
     seg = create_segmenter("wood_color")
     masks = [cv2.resize(seg.segment(f), small, interpolation=cv2.INTER_NEAREST)
              for f in scene.frames]  # fmt: skip
-    con = consensus(masks, ConsensusParams())
+    return masks, consensus(masks, ConsensusParams()), (w, h)
+
+
+def borderline_spread(scene: Scene, full: bool = False) -> tuple[float, list[float], float]:
+    """The per-frame pitch spread as ``methods.auto_calibration`` measures it (same masks at
+    its working resolution, same kept frames): (degrees, the pitches, seconds of the fits);
+    ``full``: fit every frame (no early stop above the limit), for re-scoring offline."""
+    masks, con, (w, h) = _job_masks(scene)
     t0 = time.perf_counter()
-    kw = {"stop_above_deg": None} if full else {}
-    spread, pitches = frame_pitch_spread(masks, con.kept, (w, h), **kw)
+    stop = None if full else BOX_MAX_SPREAD_DEG
+    spread, pitches = frame_pitch_spread(masks, con.kept, (w, h), stop_above_deg=stop)
     return spread, pitches, time.perf_counter() - t0
 
 
@@ -106,13 +117,7 @@ def all_restarts(scene: Scene, details: dict[str, Any]) -> tuple[float, list[flo
     """The edge-fit restarts as ``methods._edge_restarts`` runs them (same voted mask, per-pixel
     weight and still image, the box method's default fit settings) but all four, whatever they
     give: (spread degrees, the pitches, seconds of the refinements)."""
-    h, w = scene.frames[0].shape[:2]
-    scale = min(1.0, 480 / max(h, w))  # CalibrationParams.consensus_px
-    small = (max(1, round(w * scale)), max(1, round(h * scale)))
-    seg = create_segmenter("wood_color")
-    masks = [cv2.resize(seg.segment(f), small, interpolation=cv2.INTER_NEAREST)
-             for f in scene.frames]  # fmt: skip
-    con = consensus(masks, ConsensusParams())
+    masks, con, (w, h) = _job_masks(scene)
     agree = (np.asarray(masks, np.uint8)[con.kept] > 0) == con.box
     weight = np.clip((agree.mean(axis=0) - 0.5) / 0.5, 0.0, 1.0).astype(np.float32)
     weight = cv2.resize(weight, (w, h), interpolation=cv2.INTER_LINEAR)  # agreement_full 1.0
