@@ -138,7 +138,8 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
     weight = cv2.resize(weight, (w, h), interpolation=cv2.INTER_LINEAR)
     # The kept frames' median: the box's edges without the arm that moves over them.
     still = still_image([frames[i][1] for i in np.flatnonzero(con.kept)], params.still_px)
-    pm = source.point_map(best_rgb, _resize_mask(con.mask, (w, h)), weight, still)
+    full_mask = _resize_mask(con.mask, (w, h))
+    pm = source.point_map(best_rgb, full_mask, weight, still)
     roll = float(pm.details.get("roll_deg", 0.0))
     pitch = estimate_pitch(pm.points, pm.front, roll)
     box = con.box
@@ -152,13 +153,16 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
                        None if support is None else float(support), pitch, learned),
         3,
     )  # fmt: skip
-    spread = _borderline_spread(masks, con.kept, (w, h), confidence, pitch, roll)
+    # The spread and the restarts can only rescue a low confidence: the estimate must pass
+    # every other rule (frames kept, plausible camera), as if its confidence were full.
+    others_ok = not box_trust(1.0, int(con.kept.sum()), len(frames), pitch, roll)
+    spread = _borderline_spread(masks, con.kept, (w, h), confidence) if others_ok else None
     frame_spread = None if spread is None else spread[0]
     problems = box_trust(confidence, int(con.kept.sum()), len(frames), pitch, roll, frame_spread)
     restarts = None
-    if problems and box_trust(1.0, int(con.kept.sum()), len(frames), pitch, roll) == []:
-        restarts = _edge_restarts(source, still, _resize_mask(con.mask, (w, h)) > 0, weight,
-                                  pm.details, (w, h), confidence)  # fmt: skip
+    if problems and others_ok:
+        restarts = _edge_restarts(source, still, full_mask > 0, weight, pm.details, (w, h),
+                                  confidence)  # fmt: skip
     if restarts is not None:
         problems = box_trust(confidence, int(con.kept.sum()), len(frames), pitch, roll,
                              frame_spread, restarts[0], _silhouette_shift(pm.details))  # fmt: skip
@@ -211,17 +215,12 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
 
 
 def _borderline_spread(
-    masks: list[np.ndarray],
-    kept: np.ndarray,
-    size: tuple[int, int],
-    confidence: float,
-    pitch: float,
-    roll: float,
+    masks: list[np.ndarray], kept: np.ndarray, size: tuple[int, int], confidence: float
 ) -> tuple[float, list[float]] | None:
-    """(spread degrees, per-frame pitches) of a borderline estimate (``needs_spread``) that
-    passes every other trust rule, from fits to single frames' masks (working size, fitted at
-    the frame's ``size``); None where the confidence decides alone (it costs ~4 box fits)."""
-    if not needs_spread(confidence) or box_trust(1.0, int(kept.sum()), len(kept), pitch, roll):
+    """(spread degrees, per-frame pitches) of a borderline estimate (``needs_spread``), from
+    fits to single frames' masks (working size, fitted at the frame's ``size``); None where the
+    confidence decides alone (it costs ~4 box fits). The caller checks the other rules."""
+    if not needs_spread(confidence):
         return None
     from worker.pipeline.calibration.spread import frame_pitch_spread
 
