@@ -316,8 +316,7 @@ def synthetic_motion(depth_noise_m: float, image_noise_px: float = 0.0) -> None:
           " averages out: flattening alone); peak/w = fastest change over w frames, a quarter"
           " of the movement: closure, half cycle, ramp (less noisy). clean: no noise. The 1 s"
           " cycle's holds (0.3 s between 0.2 s closures) are shorter than any 2D window that"
-          " could call them slow or still: the finger's own angles find them, and the hold"
-          " average (filtering_hold.hold_average) replaces the 6 Hz there)")  # fmt: skip
+          " could call them slow or still: 6 Hz there; its range counts their noise)")  # fmt: skip
 
 
 def image_jitter(clips: list[tuple[str, str, str]], cache: Path | None) -> float:

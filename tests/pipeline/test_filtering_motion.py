@@ -13,14 +13,13 @@ import pytest
 from tests.pipeline.test_filtering import FS, INDEX_PIP, _closing, hand_sequence
 from tests.skeletons import random_angles
 from worker.pipeline import filtering
-from worker.pipeline import filtering_hold as hold_mod
 from worker.pipeline import filtering_slow as slow
 from worker.pipeline.filtering import FilterParams
 from worker.pipeline.kinematics import BODY_INDEX, KinematicsParams, arm_angles, compute_angles
 from worker.pipeline.pose.base import PoseSequence
 
 SEEDS = range(30, 40)
-OFF = FilterParams(slow_gate=False, hold_reach=0)  # revision 5: 6 Hz wherever the 2D moves
+OFF = FilterParams(slow_gate=False)  # revision 5: 6 Hz wherever the 2D is not still
 ALWAYS = FilterParams(slow_rel=1e9)  # the lower cutoffs everywhere: what the gate prevents
 
 
@@ -147,7 +146,7 @@ def test_settings_stored_before_the_slow_gate_read_as_without_it() -> None:
     was = FilterParams(revision=5, slow_gate=False)
     assert filtering.settings_from(rev5) == was == filtering.settings_of({"filtering": rev5})
     assert filtering.settings_from(rev5) != FilterParams()  # such a reference is refused
-    assert FilterParams().revision >= 6 and FilterParams().slow_gate
+    assert FilterParams().revision == 6 and FilterParams().slow_gate
     new = FilterParams(slow_cutoff_hz=1.5, body_slower_hz=0.0)
     assert filtering.settings_from({**new.as_dict(), "noise_deg": {}}) == new
 
@@ -160,49 +159,9 @@ def test_without_2d_evidence_nothing_is_filtered_harder() -> None:
               for e, s in zip(elbow, shoulder, strict=True)]  # fmt: skip
     seq = hand_sequence(frames, 0.001, seed=30, body_noise_m=0.002)
     ok = np.ones(88, bool)
-    no_gate = FilterParams(slow_gate=False)  # the hold average does not read the 2D
     got, old = (filtering.filter_body(seq.body_world, 0 * seq.body_image, ok, FS, fp)
-                for fp in (FilterParams(), no_gate))  # fmt: skip
+                for fp in (FilterParams(), OFF))  # fmt: skip
     np.testing.assert_array_equal(got, old)
     hand = [filtering.filter_hand(seq.hand_world, 0 * seq.hand_image, ok, FS, fp)
-            for fp in (FilterParams(), no_gate)]  # fmt: skip
+            for fp in (FilterParams(), OFF)]  # fmt: skip
     np.testing.assert_array_equal(hand[0], hand[1])
-
-
-def test_settings_stored_before_the_hold_average_read_as_without_it() -> None:
-    rev6 = {k: v for k, v in FilterParams(revision=6).as_dict().items()
-            if not k.startswith("hold_")}  # fmt: skip
-    assert filtering.settings_from(rev6) == FilterParams(revision=6, hold_reach=0)
-    assert filtering.settings_from(rev6) != FilterParams()  # such a reference is refused
-    assert FilterParams().revision == 7 and FilterParams().hold_reach > 0
-
-
-def test_a_short_hold_is_averaged_while_the_arm_turns_and_a_closure_is_not() -> None:
-    # 1 s grasp cycles (0.3 s holds between 0.2 s closures) while the elbow swings at 1 Hz:
-    # the 2D moves all along, only the finger's own angles say it holds.
-    T = int(8 * FS)
-    t = np.arange(T) / FS
-    pip = np.full(T, 10.0)
-    for i in (int(s * FS) for s in np.arange(0.3, 7.0, 1.0)):
-        pip += _closing(T, i, 0.2, 0.0, 50.0) - _closing(T, i + int(0.5 * FS), 0.2, 0.0, 50.0)
-    base = random_angles(np.random.default_rng(11))
-    frames = [dict(base, index_pip=float(p), elbow=70 + 30 * float(np.sin(2 * np.pi * s)))
-              for p, s in zip(pip, t, strict=True)]  # fmt: skip
-    flat = pip == 10.0
-    for seed in SEEDS[:4]:
-        seq = hand_sequence(frames, 0.001, seed, 0.002, 0.55)
-        got, off = (compute_angles(seq, 0.0, params=KinematicsParams(filtering=fp)).values
-                    for fp in (FilterParams(), FilterParams(hold_reach=0)))  # fmt: skip
-        got, off = got[:, INDEX_PIP], off[:, INDEX_PIP]
-        assert np.std(got[flat] - 10.0) < 0.8 * np.std(off[flat] - 10.0)  # the holds: steadier
-        assert _peak(got, 5) == pytest.approx(_peak(pip, 5), rel=0.10)  # the closures: kept
-    p = FilterParams()
-    rel = seq.hand_world - seq.hand_world[:, :1]
-    frames = hold_mod.palm_frames(rel, np.ones(T, bool), FS, p.hold_frame_hz, p.order, 0)
-    _, n = hold_mod.hold_average(rel[:, 5:9].reshape(T, -1), frames,
-                                 p.hold_reach, p.hold_sigmas, True, p.hold_most_deg)  # fmt: skip
-    step = np.abs(np.diff(pip))
-    moving = np.r_[False, np.minimum(step[:-1], step[1:]) > p.hold_most_deg, False]  # mid-closure
-    assert moving.sum() >= 14 and np.median(n[flat]) >= p.hold_full
-    # a noisy frame may pass for its neighbour now and then; never enough to replace the 6 Hz
-    assert (hold_mod.hold_weight(n[moving], p.hold_none, p.hold_full) == 0).all()

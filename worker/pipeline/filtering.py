@@ -18,9 +18,7 @@ filtering is offline and zero-phase, per tracked segment of each keypoint series
    not see are replaced by the dominant mode (``filtering_modes``, ``mode_check``);
 5. elsewhere, where the 2D finger (or body, ``filter_body``) would lose nothing visible at a
    lower cutoff, its 3D gets that cutoff (``slow_gate``, ``filtering_slow``): 6 Hz keeps a
-   0.2 s closure's peak speed but passes depth noise all along a slow movement;
-6. on short holds neither gate sees (``filtering_hold.hold_average``), each finger's 3D is
-   averaged over the neighbouring frames where its joint angles did not change (palm frame).
+   0.2 s closure's peak speed but passes depth noise all along a slow movement.
 
 Before all that, a finger's first frames after its track (re)starts, while MediaPipe's 2D fit
 still converges, take the finger's first settled shape where it is still once settled
@@ -40,7 +38,6 @@ from typing import Any
 import numpy as np
 
 from worker.pipeline import filtering_checks as checks
-from worker.pipeline import filtering_hold as hold_mod
 from worker.pipeline import filtering_slow as slow_mod
 from worker.pipeline.filtering_checks import FINGER_JOINTS
 from worker.pipeline.filtering_checks import noise_deg as noise_deg  # kinematics' name for it
@@ -60,8 +57,8 @@ class FilterParams:
         method: "gated-butterworth" or "none" (raw per-frame angles).
         revision: the filter code's (1: before the mode check, bridged holes and the still
             stretches' edge handling; 2: before the track-start check; 3: before the hand-fit
-            check; 4: before the depth check's 2D test; 5: before the slow gate; 6: before the
-            hold average), so frames from other code are never compared.
+            check; 4: before the depth check's 2D test; 5: before the slow gate), so frames
+            from other code are never compared.
         cutoff_hz: Butterworth cutoff everywhere (keeps a 0.2 s finger closure's peak speed).
         order: Butterworth order (filtfilt doubles it, zero phase).
         still_cutoff_hz: cutoff on stretches where the 2D finger is static.
@@ -99,14 +96,10 @@ class FilterParams:
             than ``slow_jitter`` × their jitter (at least ``slow_floor`` palm lengths); and
             still stretches trimmed where their low-pass bends the 2D by more than that, or
             than ``still_trim`` × the jitter (fingers).
-        hold_reach: step 6 (``filtering_hold.hold_average``; 0 = off): frames each side, at most;
-            hold_sigmas, hold_most_deg: the joint angles' agreement (noise SDs, at most degrees);
-            hold_none, hold_full: frames averaged where it replaces none / all of the 6 Hz;
-            hold_frame_hz: the palm frame it averages in, low-passed at this cutoff.
     """
 
     method: str = "gated-butterworth"
-    revision: int = 7
+    revision: int = 6
     cutoff_hz: float = 6.0
     order: int = 4
     still_cutoff_hz: float = 0.5
@@ -145,12 +138,6 @@ class FilterParams:
     still_trim: float = 20.0
     body_cutoff_hz: float = 3.0
     body_slower_hz: float = 1.5
-    hold_reach: int = 5
-    hold_sigmas: float = 3.0
-    hold_none: int = 3
-    hold_full: int = 7
-    hold_most_deg: float = 12.0
-    hold_frame_hz: float = 3.0
 
     def __post_init__(self) -> None:
         if self.method not in ("gated-butterworth", "none"):
@@ -183,8 +170,6 @@ def settings_from(block: Mapping[str, Any]) -> FilterParams:
         old["depth_2d"] = False
     if block.get("revision", 1) < 6:
         old["slow_gate"] = False
-    if block.get("revision", 1) < 7:
-        old["hold_reach"] = 0
     return FilterParams(**{**old, **{k: v for k, v in block.items() if k in names}})
 
 
@@ -259,7 +244,6 @@ def smooth(
     params: FilterParams,
     still: np.ndarray | None = None,
     gates: slow_mod.Gates | None = None,
-    hold_w: np.ndarray | None = None,
 ) -> np.ndarray:
     """Filter one keypoint series; frames not ``ok`` come back NaN.
 
@@ -267,9 +251,7 @@ def smooth(
         x: (T, D) coordinates, metres; ok: (T,) bool, frames measured; fs: frames per second.
         params: the settings; still: (T,) bool, frames where the 2D evidence says the points are
             static (they get ``still_cutoff_hz``), or None; gates: (cutoff Hz, (T,) weight in
-            [0, 1]) pairs, each blending in its lower cutoff in turn (``filtering_slow``);
-            hold_w: (T,) weight of x itself over its 6 Hz output, where x is a hold average
-            (``filtering_hold.hold_average``), or None.
+            [0, 1]) pairs, each blending in its lower cutoff in turn (``filtering_slow``).
 
     Returns:
         (T, D) filtered; NaN wherever ``ok`` is False.
@@ -282,8 +264,6 @@ def smooth(
         seg = _interpolate(np.where(ok[a:b, None], x[a:b], np.nan))
         seg = hampel(seg, params.hampel_window, params.hampel_sigmas)
         y = lowpass(seg, fs, params.cutoff_hz, params.order)
-        if hold_w is not None:
-            y = y + hold_w[a:b, None] * (seg - y)
         for hz, weight in gates or []:  # a blend of zero-phase outputs is still zero phase
             if weight[a:b].any():
                 y = y + weight[a:b, None] * (lowpass(seg, fs, hz, params.order) - y)
@@ -323,8 +303,6 @@ def filter_hand(
         warnings.simplefilter("ignore", RuntimeWarning)  # no frame tracked: NaN palms
         palm3 = float(np.nanmedian(np.linalg.norm(rel[ok, 9], axis=-1)))
         palm2 = float(np.nanmedian(np.linalg.norm(image[ok, 9] - image[ok, 0], axis=-1)))
-    p = params
-    frames = hold_mod.palm_frames(rel, ok, fs, p.hold_frame_hz, p.order, p.max_gap)  # step 6
     for joints in FINGER_JOINTS.values():
         img, hold = image, np.zeros(len(rel), dtype=bool)
         if params.settle_check:
@@ -353,13 +331,7 @@ def filter_hand(
                 params.mode_ratio,
                 params.still_window,
             )
-        weight = None  # after the mode check (a second mode is no hold); the lower cutoffs
-        if p.hold_reach:  # and the still stretches filter the averages too: less noise in
-            flat, n = hold_mod.hold_average(np.where(use[:, None], flat, np.nan), frames,
-                                            p.hold_reach, p.hold_sigmas, joints[0] != 1,
-                                            p.hold_most_deg)  # fmt: skip
-            weight = hold_mod.hold_weight(n, p.hold_none, p.hold_full)
-        y = checks.hold_back(smooth(flat, use, fs, params, still, gates, weight), hold)
+        y = checks.hold_back(smooth(flat, use, fs, params, still, gates), hold)
         out[:, list(joints)] = y.reshape(len(rel), -1, 3)
     return out
 
