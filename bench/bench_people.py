@@ -4,12 +4,14 @@ occlusion, before/after, on the tuned clips and on held-out clips no tuning saw.
 Clips are built from ../shared/media (see tests/pipeline/people_clips.py); the known answers are
 the patient analysed alone, pasted the same way. Prints tables; asserts nothing.
 
-    .venv/bin/python bench/bench_people.py [--occlusion] [--held-out] [--h3] [--cache DIR]
+    .venv/bin/python bench/bench_people.py [--occlusion] [--held-out] [--h3] [--h4] [--cache DIR]
 
 ``--occlusion``: only the occlusion table; ``--held-out``: also the set H2 (see
 ``held_out_rows``; looked at 3 times on 2026-12-15: no longer held out); ``--h3``: the set H3
 (``h3_rows``, defined before the hand-ROI work of 2026-12-15 and looked at once after it, to
-judge that work, which was then not landed). ``--cache DIR``: keep the clean and "before"
+judge that work, which was then not landed; tuned on since); ``--h4``: the set H4 (``h4_rows``,
+defined before the depth-check / arm-visibility / forearm-check work, looked at at its end:
+see there). ``--cache DIR``: keep the clean and "before"
 analyses of each clip (keyed by the clip's bytes and the parameters) in DIR, so a tuning loop
 re-runs only "after"; a cached clean analysis also pins where the occluders are pasted. The
 key holds the settings, not the code: empty DIR when code other than what is being tuned
@@ -154,18 +156,26 @@ def occlusion_rows(
     fps: float,
     tmp: Path,
     hand: Hand = "right",
-    extra: tuple[tuple[str, str, tuple[int, int, int]], ...] = (),
+    extra: tuple[tuple[Any, ...], ...] = (),
+    only_extra: bool = False,
 ) -> list[list[str]]:
     """Table rows of one clip: clean, then each occluder (``extra``: (name, occluder whose
-    geometry it takes, colour))."""
+    geometry it takes, colour[, shift, length scale, width scale]): the shift moves its centre
+    by that many of its own direction vectors (the forearm for the brace, the palm for the
+    others); ``only_extra``: leave out the three standard occluders)."""
     vp = video.VideoParams(fps=fps, min_duration_s=1.0)
     after = analysis.AnalysisParams(video=vp)
     before = analysis.AnalysisParams(video=vp, people=False, max_hand_gap_frames=0,
                                      backend_options=BEFORE.backend_options)  # fmt: skip
     clean = _analyze(pc.write(tmp / "clean.mp4", frames, fps), hand, after, True)
     spec = pc.occluders(clean.pose)
-    for name, like, colour in extra:
-        spec[name] = (*spec[like][:4], colour)
+    for name, like, colour, *geometry in extra:
+        centres, along, length, width = spec[like][:4]
+        shift, length_scale, width_scale = geometry or (0.0, 1.0, 1.0)
+        spec[name] = (centres + shift * along, along, length_scale * length,
+                      width_scale * width, colour)  # fmt: skip
+    if only_extra:
+        spec = {name: spec[name] for name, *_ in extra}
     h = pc.nearest_filled(clean.pose.hand_image)
     size = float(np.median(np.linalg.norm(h[:, 9] - h[:, 0], axis=1)))  # palm, px
     arm_in = analysis.arm_in_picture(clean.pose)  # a joint beyond the edge: a guess
@@ -196,6 +206,10 @@ def occlusion_rows(
         same = dist < 0.5 * size
         for m in (both, both & same, both & ~same):
             row.append(f"{np.median(d[m]):.1f} (n={m.sum()})" if m.any() else "-")
+        # Valid frames whose hand is not where the clean clip's is (its wrist over 0.8 palm
+        # lengths away): a hand model slid down the forearm, counted valid all the same.
+        wrist = np.linalg.norm(r.pose.hand_image[:, 0] - clean.pose.hand_image[:, 0], axis=1)
+        row.append(f"{(r.angles.valid & (wrist > 0.8 * size)).sum()} of {r.angles.valid.sum()}")
         rows.append(row)
     return rows
 
@@ -206,7 +220,7 @@ def print_rows(rows: list[list[str]]) -> None:
             print(f"{r[0]:<34}{'':>19}{r[1] + ' / ' + r[2]:>17}   {r[3]}")
         else:
             print(f"{r[0]:<34}{r[1] + ' / ' + r[2]:>19}{r[3] + ' / ' + r[4]:>17}{r[5]:>12}"
-                  f"{r[6]:>12}{r[7]:>13}{r[8]:>13}{r[9]:>13}")  # fmt: skip
+                  f"{r[6]:>12}{r[7]:>13}{r[8]:>13}{r[9]:>13}{r[10]:>12}")  # fmt: skip
 
 
 def composites() -> None:
@@ -223,16 +237,17 @@ def composites() -> None:
         print(f"{r[0]:<14}{r[1]:>14}{r[2]:>11}{r[3]:>7}{r[4]:>14}{r[5]:>11}{r[6]:>7}   {r[7]}")
 
 
-def occlusion(held_out: bool, h3: bool = False) -> None:
+def occlusion(held_out: bool, h3: bool = False, h4: bool = False) -> None:
     tmp = Path(tempfile.mkdtemp(prefix="bbt-people-"))
     print("\nOcclusion: tracked = hand measured and arm seen; valid = after kinematics (all")
     print("frames); seen = valid after on the frames the clean clip measures where the occluder")
     print("leaves every finger in view; +arm = the same on those of them whose clean elbow and")
     print("wrist lie inside the image (a joint beyond the edge is the model's guess); angles =")
     print("median |after - clean| degrees on frames valid in both: all, then by whether the")
-    print("hand's 2D reading stayed the clean one's\n")
+    print("hand's 2D reading stayed the clean one's; elsewhere = valid frames (of all valid)")
+    print("whose hand wrist lies over 0.8 palm lengths from the clean clip's (a slid fit)\n")
     print(f"{'clip':<34}{'tracked/valid before':>19}{'after':>17}{'seen':>12}{'+arm':>12}"
-          f"{'angles':>13}{'same 2D':>13}{'other 2D':>13}")  # fmt: skip
+          f"{'angles':>13}{'same 2D':>13}{'other 2D':>13}{'elsewhere':>12}")  # fmt: skip
     seated = pc.read_frames(MEDIA / "seated_reach_grasp_cube_aruco.mp4", 10.0, 5.5)
     seated = [cv2.resize(f, (520, 476), interpolation=cv2.INTER_CUBIC) for f in seated]
     thumbs = pc.read_frames(MEDIA / "upper_body_thumbs_up_720p.mp4", 22.0, 3.0, 1.0)
@@ -248,6 +263,8 @@ def occlusion(held_out: bool, h3: bool = False) -> None:
         print_rows(held_out_rows(tmp))
     if h3:
         print_rows(h3_rows(tmp))
+    if h4:
+        print_rows(h4_rows(tmp))
 
 
 def held_out_rows(tmp: Path) -> list[list[str]]:
@@ -282,6 +299,41 @@ def h3_rows(tmp: Path) -> list[list[str]]:
     return rows + occlusion_rows("H3 thumbs 640x360 12fps", small, 12.0, tmp, "right", extra)
 
 
+def h4_rows(tmp: Path) -> list[list[str]]:
+    """H4, defined on 2026-12-15 at 16:35 UTC, before the issue-10 work on the depth check, the
+    arm visibility and the hand-forearm check, to be looked at once at its end (chosen before
+    looking; no run of it before then): clip geometries and occluder placements no set used so
+    far. The seated clip unmirrored, upscaled 2.5x (650x594, even for the encoder), 12 fps,
+    the right hand; the thumbs clip 0.2-6.2 s mirrored, 800x450, 18 fps, the left hand. On
+    each, occluders moved and resized from the standard ones: the brace 0.2 forearm further up
+    and 1.3x wider, a skin-coloured brace where the standard one lies, the bar 0.25 palm
+    nearer the knuckles and 1.2x wider, the block 1.3x larger. The frames overlap windows
+    tuned on at other sizes, rates and mirrorings: the media folder holds no other clip where
+    the pose finds an arm.
+
+    Looked at (2026-12-15, 17:08 UTC, filtering as of 16:33; "before" = the code of 16:33, run
+    before any tuning and not read until then): valid on the "seen" frames, seated brace high
+    1.00 -> 1.00, brace skin 0.95 -> 0.95, bar low 0.83 -> 0.83, block big 0.89 -> 0.89;
+    thumbs brace high 0.95 -> 0.96, brace skin 0.72 -> 1.00, bar low 0.77 -> 0.77, block big
+    0.94 -> 0.78, with the forearm check then refusing inside the hand search. That broke the
+    composite test (a real hand refused, the search then took the other person's), so the
+    refusal moved after the search; looked at a second time with that final code (17:21):
+    the same but thumbs block big 0.45 (its 42 refused hands all lay over 0.8 palm lengths from
+    the clean clip's hand; valid frames with such a hand 68 -> 28)."""
+    extra = (("brace high", "brace", (25, 25, 30), -0.2, 1.0, 1.3),
+             ("brace skin", "brace", (190, 150, 125)),
+             ("bar low", "bar", (150, 120, 90), -0.25, 1.0, 1.2),
+             ("block big", "block", (200, 40, 40), 0.0, 1.3, 1.3))  # fmt: skip
+    seated = pc.read_frames(MEDIA / "seated_reach_grasp_cube_aruco.mp4", 12.0, 5.5)
+    seated = [cv2.resize(f, (650, 594), interpolation=cv2.INTER_CUBIC) for f in seated]
+    thumbs = pc.read_frames(MEDIA / "upper_body_thumbs_up_720p.mp4", 18.0, 6.0, 0.2)
+    thumbs = [cv2.resize(np.ascontiguousarray(cv2.flip(f, 1)), (800, 450),
+                         interpolation=cv2.INTER_AREA) for f in thumbs]  # fmt: skip
+    rows = occlusion_rows("H4 seated 2.5x 12fps", seated, 12.0, tmp, "right", extra, True)
+    return rows + occlusion_rows("H4 thumbs mirrored 800x450", thumbs, 18.0, tmp, "left", extra,
+                                 True)  # fmt: skip
+
+
 def main() -> None:
     if not MEDIA.is_dir():
         sys.exit(f"media folder not found at {MEDIA}")
@@ -293,7 +345,7 @@ def main() -> None:
     args = set(argv)
     if "--occlusion" not in args:
         composites()
-    occlusion("--held-out" in args, "--h3" in args)
+    occlusion("--held-out" in args, "--h3" in args, "--h4" in args)
 
 
 if __name__ == "__main__":

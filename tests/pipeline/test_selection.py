@@ -1,11 +1,12 @@
-"""Patient and tested-hand rules (worker.pipeline.pose.selection)."""
+"""Patient and tested-hand rules (worker.pipeline.pose.selection, .forearm)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from worker.pipeline.pose.base import BODY_INDEX
-from worker.pipeline.pose.selection import PatientTrack, pick_tested_hand
+from worker.pipeline.pose.forearm import OFF_FOREARM, arm_seen_by_hand, off_forearm
+from worker.pipeline.pose.selection import PatientTrack, SelectionParams, pick_tested_hand
 
 
 def body_at(cx: float, cy: float = 400.0, width: float = 200.0) -> np.ndarray:
@@ -146,3 +147,52 @@ def test_the_hand_track_holds_when_the_pose_wrist_jumps_to_a_neighbours_hand() -
     far = patient + 200 * u
     assert pick_tested_hand(wrists, body, VIS, "right", 200.0, hand_mcps=mcps,
                             previous=far) == 0  # fmt: skip
+
+
+def _hand_along(body: np.ndarray, offset_px: float, side: str = "right") -> np.ndarray:
+    """(21, 2) px: a hand whose wrist lies ``offset_px`` along the forearm from the pose wrist
+    (negative = back toward the elbow), its palm pointing on along the forearm."""
+    wrist, elbow = body[BODY_INDEX[f"{side}_wrist"]], body[BODY_INDEX[f"{side}_elbow"]]
+    u = (wrist - elbow) / np.linalg.norm(wrist - elbow)
+    hand = np.repeat((wrist + offset_px * u)[None], 21, axis=0)
+    hand[1:] += np.linspace(10, 90, 20)[:, None] * u  # fingers on along the forearm
+    return hand
+
+
+def test_a_hand_slid_down_the_forearm_is_refused_with_the_reason() -> None:
+    body = body_at(960)  # right forearm: elbow (820, 550) -> wrist (840, 680), 131.5 px
+    slid = _hand_along(body, -90.0)  # 0.68 forearm lengths behind the pose wrist
+    why = off_forearm(slid[0], body, "right")
+    assert why.startswith(OFF_FOREARM) and "0.68 forearm lengths behind" in why
+    assert off_forearm(_hand_along(body, -0.15 * 131.5)[0], body, "right") == ""  # within 0.2
+    assert off_forearm(_hand_along(body, 60.0)[0], body, "right") == ""  # further on: allowed
+    # Without an elbow there is no forearm to judge against.
+    body[BODY_INDEX["right_elbow"]] = np.nan
+    assert off_forearm(slid[0], body, "right") == ""
+
+
+def test_the_hand_found_on_the_forearm_vouches_for_a_half_seen_arm() -> None:
+    body = body_at(960)
+    wi, ei = BODY_INDEX["right_wrist"], BODY_INDEX["right_elbow"]
+    vis = np.ones(8)
+    vis[wi], vis[ei] = 0.46, 0.43  # a brace over the forearm, the elbow below the picture
+    hand = _hand_along(body, 10.0)
+    seen = arm_seen_by_hand(vis, body, hand, 0.95, "right", 200.0)
+    assert seen[wi] == 0.5 and seen[ei] == 0.5 and seen[0] == 1.0
+    # A thumbs-up fist: its palm lies across the forearm, still raised.
+    across = hand.copy()
+    across[9] = hand[0] + np.array([80.0, -10.0])
+    assert arm_seen_by_hand(vis, body, across, 0.95, "right", 200.0)[wi] == 0.5
+    # Not raised: an unsure hand, a hand pointing back up the forearm, a far hand, an arm the
+    # pose lost.
+    assert (arm_seen_by_hand(vis, body, hand, 0.4, "right", 200.0) == vis).all()
+    back = hand.copy()
+    back[9] = 2 * hand[0] - hand[9]
+    assert (arm_seen_by_hand(vis, body, back, 0.95, "right", 200.0) == vis).all()
+    far = hand + np.array([130.0, 0.0])  # 0.65 shoulder widths off the pose wrist
+    assert (arm_seen_by_hand(vis, body, far, 0.95, "right", 200.0) == vis).all()
+    lost = vis.copy()
+    lost[ei] = 0.2
+    assert arm_seen_by_hand(lost, body, hand, 0.95, "right", 200.0)[ei] == 0.2
+    off = SelectionParams(arm_from_hand=False)
+    assert (arm_seen_by_hand(vis, body, hand, 0.95, "right", 200.0, off) == vis).all()

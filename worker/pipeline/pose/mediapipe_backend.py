@@ -15,6 +15,7 @@ import numpy as np
 
 from worker.pipeline.errors import BackendUnavailableError
 from worker.pipeline.pose.base import BODY_INDEX, J_BODY, J_HAND, Hand, PoseFrame, register
+from worker.pipeline.pose.forearm import ARM_FROM_HAND, arm_seen_by_hand, off_forearm
 from worker.pipeline.pose.selection import (
     PatientTrack,
     SelectionParams,
@@ -175,9 +176,14 @@ class MediaPipePoseEstimator:
             self._crop = hand_crop_box(
                 body_image, vis, hand, width_px, (w, h), self._selection, widen
             )
-        if found is None:
-            note = "no hand detected" if not hands.multi_hand_landmarks else (
-                f"{hand} hand not found near the {hand} wrist")  # fmt: skip
+        # Judged after the search state is kept: refusing a real hand here must not derail the
+        # track (on the composite of test_people_real a refused real hand, 0.25 forearm lengths
+        # behind a lagging pose wrist, sent the search onto the other person's hand).
+        off = "" if found is None or by_track else off_forearm(found[0][0], body_image, hand,
+                                                                self._selection)  # fmt: skip
+        if found is None or off:
+            note = off or ("no hand detected" if not hands.multi_hand_landmarks else
+                           f"{hand} hand not found near the {hand} wrist")  # fmt: skip
             empty = PoseFrame.empty(note)
             return PoseFrame(body_world, body_image, vis, empty.hand_world, empty.hand_image,
                              0.0, note)  # fmt: skip
@@ -191,7 +197,10 @@ class MediaPipePoseEstimator:
             vis = vis.copy()
             vis[BODY_INDEX[f"{hand}_wrist"]] = 0.0
             return PoseFrame(body_world, body_image, vis, hand_world, hand_image, score, HELD)
-        return PoseFrame(body_world, body_image, vis, hand_world, hand_image, score, "")
+        seen = arm_seen_by_hand(vis, body_image, hand_image, score, hand, width_px,
+                                self._selection)  # fmt: skip
+        note = ARM_FROM_HAND if (seen != vis).any() else ""
+        return PoseFrame(body_world, body_image, seen, hand_world, hand_image, score, note)
 
     def _by_track_only(
         self, image: np.ndarray, body_image: np.ndarray, vis: np.ndarray, hand: Hand

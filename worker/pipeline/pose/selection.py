@@ -19,7 +19,10 @@ elbow -> wrist direction. A therapist's hand gripping the patient's wrist lies o
 but points along the therapist's own forearm, so nearness alone would pick it (issue 10).
 Once tracked, the hand keeps to the hand it followed (a hand moves less than ``max_step``
 shoulder widths a frame; the pose wrist can jump onto a neighbour's hand), for at most
-``hold_frames`` frames away from the pose wrist.
+``hold_frames`` frames away from the pose wrist. A hand found whose wrist lies well behind the
+pose wrist (toward the elbow) is a hand model slid down the forearm and is refused with the reason
+(``forearm.off_forearm``); a hand found on the forearm vouches for a wrist and elbow the pose
+half sees (``forearm.arm_seen_by_hand``).
 
 Following the chosen patient (``PatientView``): the models see a crop centred on the patient's
 seat, with every other person's head greyed out (MediaPipe's person detector keys on heads), and
@@ -46,6 +49,8 @@ class SelectionParams:
     a frame is about 2.4 m/s at 15 fps, faster than a hand moves in the test, and 10 frames
     (0.3-0.7 s) outlast the pose wrist's stay on the neighbour's hand in composite B (0.4 s).
     Chosen on the tuned composites A and B with the second person 5-12 frames ahead.
+    ``max_behind`` (forearm lengths, not shoulder widths): see ``forearm.off_forearm``;
+    ``arm_from_hand``: see ``forearm.arm_seen_by_hand``.
     """
 
     min_visibility: float = 0.5
@@ -61,6 +66,8 @@ class SelectionParams:
     along_cos: float = 0.7
     max_step: float = 0.45
     hold_frames: int = 10
+    max_behind: float = 0.2
+    arm_from_hand: bool = True
 
 
 class PatientTrack:
