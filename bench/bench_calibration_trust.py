@@ -24,11 +24,14 @@ is a lower bound, and every scene runs two, ``automatic.RESTART_COUNT``: rows du
 that, /tmp/calib/*.jsonl of 2026-12-15, ran all four).
 ``--restart-all`` runs the four restarts (no early stop, ``all_restarts``) on every scene under
 the threshold that passes the other rules, the spread-trusted ones too (``restart_all``,
-``restart_all_pitches``); ``--seeds`` measures the listed tuning seeds instead of a range.
+``restart_all_pitches``); ``--confident`` points both (``--spread-all``, ``--restart-all``) at
+the confident scenes (at least ``AUTO_TRUST_CONFIDENCE``, passing the other rules) instead,
+which the job trusts on confidence alone; ``--seeds`` measures the listed tuning seeds instead
+of a range.
 
     .venv/bin/python bench/bench_calibration_trust.py [--tune 80] [--held-out 40] [--frames 6]
         [--held-out-start 100000] [--no-edges] [--jsonl rows.jsonl] [--spread-all]
-        [--restart-all] [--seeds 74,76,81]
+        [--restart-all] [--confident] [--seeds 74,76,81]
 
 ``--held-out-start`` picks another held-out block (seeds 100000-100199 have been looked at
 several times, by several sessions; 100200-100279 once, with ``automatic.support_ramp``;
@@ -147,10 +150,12 @@ def measure(
     params: CalibrationParams | None = None,
     spread_all: bool = False,
     restart_all: bool = False,
+    confident: bool = False,
 ) -> dict[str, Any]:
     """One scene's row; ``spread_all``: the per-frame spread of every untrusted-by-confidence
     scene (for re-scoring other rules offline), not only of borderline ones; ``restart_all``:
-    all four edge-fit restarts of every one of them (``all_restarts``)."""
+    all four edge-fit restarts of every one of them (``all_restarts``); ``confident``: both of
+    the confident ones (at least ``AUTO_TRUST_CONFIDENCE``) instead."""
     scene = render_scene(seed, WIDE, n_frames=n_frames)
     truth_p, truth_r = scene.camera.pitch_deg, scene.camera.roll_deg
     row: dict[str, Any] = {"seed": seed, "pitch": truth_p, "roll": truth_r,
@@ -173,13 +178,11 @@ def measure(
     assert cal.pitch_deg is not None
     others = box_trust(1.0, d["frames_kept"], d["frames_used"], cal.pitch_deg, cal.roll_deg)
     spread: dict[str, Any] = {}
-    if not others and (
-        needs_spread(cal.confidence) or (spread_all and cal.confidence < AUTO_TRUST_CONFIDENCE)
-    ):
+    chosen = (cal.confidence >= AUTO_TRUST_CONFIDENCE) == confident  # the scenes measured
+    if not others and (needs_spread(cal.confidence) or (spread_all and chosen)):
         deg, pitches, secs = borderline_spread(scene, spread_all)
         spread = {"spread": deg, "frame_pitches": pitches, "spread_s": secs}
-    low = cal.confidence < AUTO_TRUST_CONFIDENCE
-    if not others and restart_all and low and "silhouette_pose" in d:
+    if not others and restart_all and chosen and "silhouette_pose" in d:
         deg, pitches, secs = all_restarts(scene, d)
         spread |= {"restart_all": deg, "restart_all_pitches": pitches, "restart_all_s": secs}
     rule = box_trust(cal.confidence, d["frames_kept"], d["frames_used"], cal.pitch_deg,
@@ -310,6 +313,8 @@ def main() -> None:
                     help="per-frame spread of all scenes under the threshold")  # fmt: skip
     ap.add_argument("--restart-all", action="store_true",
                     help="all four edge-fit restarts of scenes under the threshold")  # fmt: skip
+    ap.add_argument("--confident", action="store_true",
+                    help="--spread-all, --restart-all: the confident scenes instead")  # fmt: skip
     ap.add_argument("--seeds", default=None, help="comma-separated tuning seeds (not a range)")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -321,7 +326,9 @@ def main() -> None:
     def run(name: str, seeds: range | list[int]) -> list[dict[str, Any]]:
         rows = []
         for s in seeds:
-            rows.append(measure(s, args.frames, params, args.spread_all, args.restart_all))
+            row = measure(s, args.frames, params, args.spread_all, args.restart_all,
+                          args.confident)  # fmt: skip
+            rows.append(row)
             if fh:
                 fh.write(json.dumps({"set": name, **rows[-1]}) + "\n")
                 fh.flush()

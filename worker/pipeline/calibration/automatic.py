@@ -114,6 +114,10 @@ RESTART_MIN_CONFIDENCE = 0.05
 # 2 on the spread, 3 on the restarts, those within 0.6°), median 0.5°, p95 1.8°, max 4.9° (on
 # confidence alone).
 RESTART_COUNT = 2
+# Confident estimates get no restarts: on 758 tuning scenes (``bench_calibration_trust.py
+# --confident``) refusing a restart spread over RESTART_MAX_DEG there removed every fit over 4°
+# but cost 50 right ones (coverage 74 -> 67 %) and ~0.9 s per recording; no cut of fit IoU,
+# edge support or per-frame spread did better (2026-12-15).
 
 # The range a BBT camera uses: level to steeply down, nearly level side to side. A few degrees
 # of slack keep an accurate estimate at the edge of the range from being refused.
