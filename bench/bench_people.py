@@ -41,7 +41,7 @@ sys.path.insert(0, str(ROOT))
 os.environ.setdefault("GLOG_minloglevel", "2")
 
 from tests.pipeline import people_clips as pc  # noqa: E402
-from worker.pipeline import analysis, kinematics, video  # noqa: E402
+from worker.pipeline import analysis, kinematics, result_warnings, video  # noqa: E402
 from worker.pipeline.errors import PoseError  # noqa: E402
 from worker.pipeline.pose.base import BODY_INDEX, Hand, PoseSequence  # noqa: E402
 
@@ -178,7 +178,7 @@ def occlusion_rows(
         spec = {name: spec[name] for name, *_ in extra}
     h = pc.nearest_filled(clean.pose.hand_image)
     size = float(np.median(np.linalg.norm(h[:, 9] - h[:, 0], axis=1)))  # palm, px
-    arm_in = analysis.arm_in_picture(clean.pose)  # a joint beyond the edge: a guess
+    arm_in = result_warnings.arm_in_picture(clean.pose)  # a joint beyond the edge: a guess
     rows = [[f"{label} clean", f"{tracked(clean.pose):.2f}", f"{clean.angles.valid.mean():.2f}",
              f"elbow+wrist in the image on {(arm_in & clean.angles.valid).sum()} of "
              f"{clean.angles.valid.sum()} valid frames"]]  # fmt: skip

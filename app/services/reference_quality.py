@@ -26,7 +26,7 @@ PAPER_SUBJECTS = 48  # the paper's healthy reference
 MIN_CONFIDENCE = 0.5  # calibration confidence readers trust when a summary has no "trusted"
 MIN_VALID_FRACTION = 0.5  # the analysis warns below this too
 MIN_DURATION_S = 20.0  # a Box and Block Test lasts 60 s
-WRONG_HAND = "the one tested"  # worker.pipeline.analysis.wrong_hand_suspected's wording
+WRONG_HAND = "the one tested"  # worker.pipeline.result_warnings.wrong_hand_suspected's wording
 SYNTHETIC_NOTICE = "Synthetic recording generated"  # worker.pipeline.synth.writer's warning
 
 

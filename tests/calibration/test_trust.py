@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 
 from worker.pipeline import artifacts, video
-from worker.pipeline.analysis import UNCALIBRATED
 from worker.pipeline.calibration import calibrate_frames
 from worker.pipeline.calibration.automatic import box_trust, marker_trust, plausible
 from worker.pipeline.calibration.corners import calibrate_corners, is_convex
 from worker.pipeline.calibration.scenes import Camera, render_scene
 from worker.pipeline.camera import Calibration, applies, focal_from_hfov, withheld
 from worker.pipeline.errors import CalibrationError
+from worker.pipeline.result_warnings import UNCALIBRATED
 
 TRUNK = -1  # the trunk is the last angle column
 

@@ -8,9 +8,10 @@ import numpy as np
 
 from tests.skeletons import camera_sequence, random_angles
 from worker.pipeline import artifacts
-from worker.pipeline.analysis import Analysis, collect_warnings
+from worker.pipeline.analysis import Analysis
 from worker.pipeline.camera import Calibration
 from worker.pipeline.kinematics import ANGLE_NAMES, compute_angles
+from worker.pipeline.result_warnings import collect_warnings
 from worker.pipeline.video import MediaInfo
 
 TRUNK = ANGLE_NAMES.index("trunk")
@@ -86,7 +87,7 @@ def test_overlays_spread_over_the_tracked_frames() -> None:
 
 
 def test_a_slow_frame_rate_is_said() -> None:
-    from worker.pipeline.analysis import frame_rate_warning
+    from worker.pipeline.result_warnings import frame_rate_warning
     from worker.pipeline.video import VideoParams
 
     slow = MediaInfo("mp4", "mpeg4", 260, 238, 10.0, 5.8, 0, 1)
@@ -101,8 +102,8 @@ def test_a_slow_frame_rate_is_said() -> None:
 def test_an_arm_beyond_the_picture_is_said() -> None:
     from dataclasses import replace
 
-    from worker.pipeline.analysis import arm_outside_warning
     from worker.pipeline.pose.base import BODY_INDEX
+    from worker.pipeline.result_warnings import arm_outside_warning
 
     rng = np.random.default_rng(3)
     pose = camera_sequence([random_angles(rng) for _ in range(20)], pitch_deg=20.0)

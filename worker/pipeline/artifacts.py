@@ -326,9 +326,13 @@ def recalibrate(
         params: tracking thresholds; defaults when None.
     """
     from worker.pipeline import render
-    from worker.pipeline.analysis import LOW_CONFIDENCE_WARNING, UNCALIBRATED, calibration_warning
     from worker.pipeline.camera import applies, withheld
     from worker.pipeline.kinematics import compute_angles
+    from worker.pipeline.result_warnings import (
+        LOW_CONFIDENCE_WARNING,
+        UNCALIBRATED,
+        calibration_warning,
+    )
 
     folder = Path(folder)
     pose = read_pose(folder)

@@ -237,7 +237,7 @@ def analyse_pose(
         details: ``Calibration.details``; its ``box_corners_px`` (the box's top rim, image
             pixels) places the partition.
     """
-    from worker.pipeline.analysis import wrong_hand_suspected
+    from worker.pipeline.result_warnings import wrong_hand_suspected
 
     warnings = [w for w in (camera_motion(pose),) if w]
     track = hand_track(pose, pitch_deg, roll_deg)
