@@ -156,8 +156,7 @@ class BoxGeometryPointMap:
             params = replace(params, profile_iter=0, max_iter=self.edges.start_max_iter,
                              restarts=self.edges.start_restarts)  # fmt: skip
         fit = fit_box(mask > 0, params, weight)
-        start = fit.pose
-        silhouette_pitch = fit.pose.pitch_deg
+        silhouette = fit.pose  # the edges start from it (and so do ``restarts``)
         edge: dict[str, float] = {}
         if self.edges is not None:
             image = np.asarray(rgb) if still is None else np.asarray(still)
@@ -194,7 +193,7 @@ class BoxGeometryPointMap:
                     else {"pitch_tolerance_deg": round(min(fit.pitch_tolerance_deg, 99.0), 3)}
                 ),
                 "fit_pitch_deg": round(fit.pose.pitch_deg, 3),
-                "silhouette_pitch_deg": round(silhouette_pitch, 3),
+                "silhouette_pitch_deg": round(silhouette.pitch_deg, 3),
                 **edge,
                 "roll_deg": round(fit.pose.roll_deg, 3),
                 "yaw_deg": round(fit.pose.yaw_deg, 3),
@@ -202,7 +201,7 @@ class BoxGeometryPointMap:
                 # that the box's silhouette can be redrawn (benches compare it to the truth)
                 "box_pose": _pose_list(fit.pose),
                 # and the silhouette fit the edges started from (``restarts`` begins there)
-                **({} if self.edges is None else {"silhouette_pose": _pose_list(start)}),
+                **({} if self.edges is None else {"silhouette_pose": _pose_list(silhouette)}),
                 "box_corners_px": np.round(fit.pose.corners_px(), 1).tolist(),
             },
             model_mask=model_mask,
