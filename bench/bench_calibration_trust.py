@@ -67,7 +67,14 @@ from worker.pipeline.calibration.box import BoxPose
 from worker.pipeline.calibration.boxedges import EdgeFitParams
 from worker.pipeline.calibration.boxfit import BoxFitParams, render_silhouette
 from worker.pipeline.calibration.frames import still_image
-from worker.pipeline.calibration.masks import ConsensusParams, consensus, create_segmenter, iou
+from worker.pipeline.calibration.masks import (
+    ConsensusParams,
+    agreement_weight,
+    consensus,
+    create_segmenter,
+    iou,
+    mask_agreement,
+)
 from worker.pipeline.calibration.restarts import pose_of, restart_pitches, restart_spread
 from worker.pipeline.calibration.scenes import WIDE, Scene, render_scene
 from worker.pipeline.calibration.spread import frame_pitch_spread
@@ -117,13 +124,12 @@ def borderline_spread(scene: Scene, full: bool = False) -> tuple[float, list[flo
 
 
 def all_restarts(scene: Scene, details: dict[str, Any]) -> tuple[float, list[float], float]:
-    """The edge-fit restarts as ``methods._edge_restarts`` runs them (same voted mask, per-pixel
+    """The edge-fit restarts as ``restarts.edge_restarts`` runs them (same voted mask, per-pixel
     weight and still image, the box method's default fit settings) but all four, whatever they
     give: (spread degrees, the pitches, seconds of the refinements)."""
     masks, con, (w, h) = _job_masks(scene)
-    agree = (np.asarray(masks, np.uint8)[con.kept] > 0) == con.box
-    weight = np.clip((agree.mean(axis=0) - 0.5) / 0.5, 0.0, 1.0).astype(np.float32)
-    weight = cv2.resize(weight, (w, h), interpolation=cv2.INTER_LINEAR)  # agreement_full 1.0
+    weight = agreement_weight(mask_agreement(masks, con), CalibrationParams().agreement_full,
+                              (w, h))  # fmt: skip
     still = still_image([scene.frames[i] for i in np.flatnonzero(con.kept)], 640)
     box_mask = cv2.resize(con.mask, (w, h), interpolation=cv2.INTER_NEAREST) > 0
     start, refined = (pose_of(details[k], (w, h)) for k in ("silhouette_pose", "box_pose"))

@@ -152,3 +152,18 @@ def consensus(masks: Sequence[np.ndarray] | np.ndarray, params: ConsensusParams)
     log.debug("consensus: kept %d/%d frames, best %d (IoU %.3f)", kept.sum(), len(kept), best,
               ious[best])  # fmt: skip
     return Consensus(voted, kept, ious, best)
+
+
+def mask_agreement(masks: Sequence[np.ndarray], con: Consensus) -> np.ndarray:
+    """(h, w) fraction in [0, 1] of the kept frames whose box mask agrees with the vote at each
+    pixel (working size, as voted): where a hand often hid the box the vote is a coin toss."""
+    kept_boxes = np.asarray(masks, np.uint8)[con.kept] > 0
+    return np.asarray((kept_boxes == con.box).mean(axis=0))
+
+
+def agreement_weight(agree: np.ndarray, full: float, size: tuple[int, int]) -> np.ndarray:
+    """(H, W) float32 per-pixel trust in [0, 1] for the box fit, at the frame's ``size`` (W, H),
+    from ``mask_agreement`` (h, w): half agreeing gives 0, ``full`` or more 1, linear between,
+    so the fit does not lean on pixels the vote was unsure of."""
+    weight = np.clip((agree - 0.5) / (full - 0.5), 0.0, 1.0).astype(np.float32)
+    return cv2.resize(weight, size, interpolation=cv2.INTER_LINEAR)

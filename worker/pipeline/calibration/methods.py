@@ -25,15 +25,12 @@ import numpy as np
 from worker.pipeline import video
 from worker.pipeline.calibration.automatic import (
     BOX_MAX_SPREAD_DEG,
-    RESTART_COUNT,
-    RESTART_MAX_DEG,
     TOLERANCE_FULL_DEG,
     box_confidence,
     box_trust,
     corners_confidence,
     marker_confidence,
     marker_trust,
-    needs_restarts,
     needs_spread,
     support_ramp,
     verdict,
@@ -49,7 +46,13 @@ from worker.pipeline.calibration.frames import (
     still_image,
 )
 from worker.pipeline.calibration.marker import MarkerParams, marker_calibration
-from worker.pipeline.calibration.masks import ConsensusParams, consensus, create_segmenter
+from worker.pipeline.calibration.masks import (
+    ConsensusParams,
+    agreement_weight,
+    consensus,
+    create_segmenter,
+    mask_agreement,
+)
 from worker.pipeline.calibration.normals import estimate_pitch
 from worker.pipeline.calibration.overlay import overlay_details
 from worker.pipeline.calibration.setups import SavedSetup, load_setup, setup_to_calibration
@@ -116,6 +119,7 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
     """
     # Imported here so that scipy (the default source's box fit) loads only when this runs.
     from worker.pipeline.calibration.pointmap import create_point_map_source
+    from worker.pipeline.calibration.restarts import edge_restarts, silhouette_shift
 
     if not frames:
         raise CalibrationError("No frames to calibrate from.")
@@ -130,12 +134,8 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
     con = consensus(masks, params.consensus or ConsensusParams())
     index, best_rgb = frames[con.best]
     source = create_point_map_source(params.point_map, **dict(params.point_map_options))
-    # How much the kept frames agree with the vote at each pixel: where a hand often hid the
-    # box the vote is a coin toss, and the fit should not lean on it.
-    kept_boxes = np.asarray(masks, np.uint8)[con.kept] > 0
-    agree = (kept_boxes == con.box).mean(axis=0)
-    weight = np.clip((agree - 0.5) / (params.agreement_full - 0.5), 0.0, 1.0).astype(np.float32)
-    weight = cv2.resize(weight, (w, h), interpolation=cv2.INTER_LINEAR)
+    agree = mask_agreement(masks, con)
+    weight = agreement_weight(agree, params.agreement_full, (w, h))
     # The kept frames' median: the box's edges without the arm that moves over them.
     still = still_image([frames[i][1] for i in np.flatnonzero(con.kept)], params.still_px)
     full_mask = _resize_mask(con.mask, (w, h))
@@ -161,11 +161,11 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
     problems = box_trust(confidence, int(con.kept.sum()), len(frames), pitch, roll, frame_spread)
     restarts = None
     if problems and others_ok:
-        restarts = _edge_restarts(source, still, full_mask > 0, weight, pm.details, (w, h),
+        restarts = edge_restarts(source, still, full_mask > 0, weight, pm.details, (w, h),
                                   confidence)  # fmt: skip
     if restarts is not None:
         problems = box_trust(confidence, int(con.kept.sum()), len(frames), pitch, roll,
-                             frame_spread, restarts[0], _silhouette_shift(pm.details))  # fmt: skip
+                             frame_spread, restarts[0], silhouette_shift(pm.details))  # fmt: skip
     # a low-confidence estimate trusted on its single frames' or restarts' agreement says so
     steady = ""
     if frame_spread is not None and frame_spread <= BOX_MAX_SPREAD_DEG:
@@ -225,37 +225,6 @@ def _borderline_spread(
     from worker.pipeline.calibration.spread import frame_pitch_spread
 
     return frame_pitch_spread(masks, kept, size)
-
-
-def _silhouette_shift(details: dict[str, Any]) -> float:
-    """How far (degrees) the edge refinement moved the pitch from the silhouette fit's."""
-    return float(details["fit_pitch_deg"]) - float(details["silhouette_pitch_deg"])
-
-
-def _edge_restarts(
-    source: Any,
-    still: np.ndarray,
-    box_mask: np.ndarray,
-    weight: np.ndarray,
-    details: dict[str, Any],
-    size: tuple[int, int],
-    confidence: float,
-) -> tuple[float, list[float]] | None:
-    """(spread degrees, pitches) of the edge fit restarted from poses a few degrees off
-    (``restarts``), for an estimate that fails on confidence alone and that the restarts could
-    decide (``needs_restarts``); None otherwise, or when the source fits no edges (it costs
-    one edge refinement per restart, ``RESTART_COUNT`` at most)."""
-    edges = getattr(source, "edges", None)
-    if edges is None or "silhouette_pose" not in details:
-        return None
-    if not needs_restarts(confidence, _silhouette_shift(details)):
-        return None
-    from worker.pipeline.calibration.restarts import pose_of, restart_pitches, restart_spread
-
-    start, refined = pose_of(details["silhouette_pose"], size), pose_of(details["box_pose"], size)
-    pitches = restart_pitches(still, box_mask, start, refined, edges, source.params, weight,
-                              RESTART_MAX_DEG, RESTART_COUNT)  # fmt: skip
-    return restart_spread(refined.pitch_deg, pitches), pitches
 
 
 def marker_method(frames: Frames, params: CalibrationParams, **options: Any) -> Calibration:

@@ -15,9 +15,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
+from worker.pipeline.calibration.automatic import RESTART_COUNT, RESTART_MAX_DEG, needs_restarts
 from worker.pipeline.calibration.box import BoxPose
 from worker.pipeline.calibration.boxedges import EdgeFitParams, refine_with_edges
 from worker.pipeline.calibration.boxfit import BoxFitParams
@@ -77,3 +79,33 @@ def restart_pitches(
 def restart_spread(pitch_deg: float, pitches: list[float]) -> float:
     """How far (degrees) the furthest restart settled from the estimate; inf with none."""
     return max((abs(p - pitch_deg) for p in pitches), default=float("inf"))
+
+
+def silhouette_shift(details: dict[str, Any]) -> float:
+    """How far (degrees) the edge refinement moved the pitch from the silhouette fit's."""
+    return float(details["fit_pitch_deg"]) - float(details["silhouette_pitch_deg"])
+
+
+def edge_restarts(
+    source: Any,
+    still: np.ndarray,
+    box_mask: np.ndarray,
+    weight: np.ndarray,
+    details: dict[str, Any],
+    size: tuple[int, int],
+    confidence: float,
+) -> tuple[float, list[float]] | None:
+    """(spread degrees, pitches) of the edge fit restarted from poses a few degrees off
+    (``restart_pitches``), for an estimate that fails on confidence alone and that the
+    restarts could decide (``automatic.needs_restarts``), as the box method runs them; None
+    otherwise, or when the point-map ``source`` fits no edges (it costs one edge refinement
+    per restart, ``automatic.RESTART_COUNT`` at most)."""
+    edges = getattr(source, "edges", None)
+    if edges is None or "silhouette_pose" not in details:
+        return None
+    if not needs_restarts(confidence, silhouette_shift(details)):
+        return None
+    start, refined = pose_of(details["silhouette_pose"], size), pose_of(details["box_pose"], size)
+    pitches = restart_pitches(still, box_mask, start, refined, edges, source.params, weight,
+                              RESTART_MAX_DEG, RESTART_COUNT)  # fmt: skip
+    return restart_spread(refined.pitch_deg, pitches), pitches
