@@ -316,7 +316,8 @@ def synthetic_motion(depth_noise_m: float, image_noise_px: float = 0.0) -> None:
           " averages out: flattening alone); peak/w = fastest change over w frames, a quarter"
           " of the movement: closure, half cycle, ramp (less noisy). clean: no noise. The 1 s"
           " cycle's holds (0.3 s between 0.2 s closures) are shorter than any 2D window that"
-          " could call them slow or still: 6 Hz there; its range counts their noise)")  # fmt: skip
+          " could call them slow or still: 6 Hz there, then their angles' TV (hold_tv; with"
+          " hold_tv=0 the range counts their noise: 115 %, 8 draws 113-121 %))")  # fmt: skip
 
 
 def image_jitter(clips: list[tuple[str, str, str]], cache: Path | None) -> float:

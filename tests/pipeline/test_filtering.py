@@ -415,6 +415,6 @@ def test_settings_stored_before_the_fit_check_read_as_without_it() -> None:
     assert filtering.settings_from(rev3) != FilterParams()  # such a reference is refused
     new = FilterParams(fit_tol=0.2)
     assert filtering.settings_from({**new.as_dict(), "noise_deg": {}}) == new
-    assert FilterParams().revision == 6 and FilterParams().fit_check
+    assert FilterParams().revision >= 6 and FilterParams().fit_check
     rev4 = {k: v for k, v in FilterParams(revision=4).as_dict().items() if k != "depth_2d"}
     assert filtering.settings_from(rev4) == FilterParams(revision=4, depth_2d=False)

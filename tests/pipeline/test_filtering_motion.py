@@ -146,7 +146,7 @@ def test_settings_stored_before_the_slow_gate_read_as_without_it() -> None:
     was = FilterParams(revision=5, slow_gate=False)
     assert filtering.settings_from(rev5) == was == filtering.settings_of({"filtering": rev5})
     assert filtering.settings_from(rev5) != FilterParams()  # such a reference is refused
-    assert FilterParams().revision == 6 and FilterParams().slow_gate
+    assert FilterParams().revision >= 6 and FilterParams().slow_gate
     new = FilterParams(slow_cutoff_hz=1.5, body_slower_hz=0.0)
     assert filtering.settings_from({**new.as_dict(), "noise_deg": {}}) == new
 

@@ -19,6 +19,10 @@ filtering is offline and zero-phase, per tracked segment of each keypoint series
 5. elsewhere, where the 2D finger (or body, ``filter_body``) would lose nothing visible at a
    lower cutoff, its 3D gets that cutoff (``slow_gate``, ``filtering_slow``): 6 Hz keeps a
    0.2 s closure's peak speed but passes depth noise all along a slow movement.
+6. last, each finger angle's holds are flattened by total-variation denoising, tied only
+   across frames whose 2D finger shape does not move (``hold_tv``, ``filtering_tv``): a hold
+   of 0.3 s between two 0.2 s closures is too short for 4 and 5, and 6 Hz leaves its depth
+   noise, which a range reads as motion.
 
 Before all that, a finger's first frames after its track (re)starts, while MediaPipe's 2D fit
 still converges, take the finger's first settled shape where it is still once settled
@@ -47,6 +51,7 @@ from worker.pipeline.filtering_core import lowpass as lowpass
 from worker.pipeline.filtering_core import segments as segments
 from worker.pipeline.filtering_fit import fit_doubts
 from worker.pipeline.filtering_modes import close_holes, reject_modes, runs, still_lowpass
+from worker.pipeline.filtering_tv import flatten_holds
 
 
 @dataclass(frozen=True)
@@ -57,8 +62,8 @@ class FilterParams:
         method: "gated-butterworth" or "none" (raw per-frame angles).
         revision: the filter code's (1: before the mode check, bridged holes and the still
             stretches' edge handling; 2: before the track-start check; 3: before the hand-fit
-            check; 4: before the depth check's 2D test; 5: before the slow gate), so frames
-            from other code are never compared.
+            check; 4: before the depth check's 2D test; 5: before the slow gate; 6: before
+            the angles' holds, ``hold_tv``), so frames from other code are never compared.
         cutoff_hz: Butterworth cutoff everywhere (keeps a 0.2 s finger closure's peak speed).
         order: Butterworth order (filtfilt doubles it, zero phase).
         still_cutoff_hz: cutoff on stretches where the 2D finger is static.
@@ -96,10 +101,18 @@ class FilterParams:
             than ``slow_jitter`` × their jitter (at least ``slow_floor`` palm lengths); and
             still stretches trimmed where their low-pass bends the 2D by more than that, or
             than ``still_trim`` × the jitter (fingers).
+        hold_tv: step 6 (``filtering_tv.flatten_holds``): each finger angle total-variation
+            denoised with λ = this many of its raw noise SDs (0 = off), tied only across frames
+            whose 2D finger shape changes by at most ``hold_still`` palm lengths a frame (none
+            at twice that; where the 2D jitter alone moves it more, nothing is tied), judged
+            over ``hold_span`` frames each side; a plateau with a trend of more than
+            ``hold_trend`` noise SDs is given back (a slow movement). Set back into the
+            keypoints by turning each joint's distal chain: bone lengths and the wrist angle
+            stay as filtered.
     """
 
     method: str = "gated-butterworth"
-    revision: int = 6
+    revision: int = 7
     cutoff_hz: float = 6.0
     order: int = 4
     still_cutoff_hz: float = 0.5
@@ -138,6 +151,10 @@ class FilterParams:
     still_trim: float = 20.0
     body_cutoff_hz: float = 3.0
     body_slower_hz: float = 1.5
+    hold_tv: float = 1.25
+    hold_still: float = 0.05
+    hold_span: int = 2
+    hold_trend: float = 2.0
 
     def __post_init__(self) -> None:
         if self.method not in ("gated-butterworth", "none"):
@@ -148,6 +165,8 @@ class FilterParams:
             raise ValueError("need 0 < still_cutoff_hz <= cutoff_hz")
         if self.slow_window % 2 == 0:
             raise ValueError("slow_window must be odd")
+        if self.hold_tv < 0 or self.hold_span < 1:
+            raise ValueError("need hold_tv >= 0 and hold_span >= 1")
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -161,7 +180,9 @@ def settings_from(block: Mapping[str, Any]) -> FilterParams:
     such as "noise_deg", ignored)."""
     names = {f.name for f in fields(FilterParams)}
     # Settings stored before a revision were computed without its additions.
-    old = {} if "revision" in block else {"revision": 1, "mode_check": False, "still_bridge": 0}
+    old: dict[str, Any] = (
+        {} if "revision" in block else {"revision": 1, "mode_check": False, "still_bridge": 0}
+    )
     if block.get("revision", 1) < 3:
         old["settle_check"] = False
     if block.get("revision", 1) < 4:
@@ -170,6 +191,8 @@ def settings_from(block: Mapping[str, Any]) -> FilterParams:
         old["depth_2d"] = False
     if block.get("revision", 1) < 6:
         old["slow_gate"] = False
+    if block.get("revision", 1) < 7:
+        old["hold_tv"] = 0.0
     return FilterParams(**{**old, **{k: v for k, v in block.items() if k in names}})
 
 
@@ -287,7 +310,8 @@ def smooth(
 def filter_hand(
     hand: np.ndarray, image: np.ndarray, ok: np.ndarray, fs: float, params: FilterParams
 ) -> np.ndarray:
-    """Filter the 21 hand keypoints relative to the wrist, finger by finger (2D-gated).
+    """Filter the 21 hand keypoints relative to the wrist, finger by finger (2D-gated), then
+    flatten the holds of its angles (``hold_tv``, step 6).
 
     Args:
         hand: (T, 21, 3) metres; image: (T, 21, 2) px; ok: (T,) bool frames measured.
@@ -333,6 +357,13 @@ def filter_hand(
             )
         y = checks.hold_back(smooth(flat, use, fs, params, still, gates), hold)
         out[:, list(joints)] = y.reshape(len(rel), -1, 3)
+    if params.hold_tv > 0:  # step 6: the angles' holds
+        raw = np.where(ok[:, None, None], rel, np.nan)
+        for finger, joints in FINGER_JOINTS.items():
+            chain = list(joints) if finger == "thumb" else [0, *joints]  # as the angles
+            out[:, chain] = flatten_holds(out[:, chain], raw[:, chain], image[:, chain],
+                                          params.hold_tv, params.hold_still * palm2,
+                                          params.hold_span, params.hold_trend)  # fmt: skip
     return out
 
 
