@@ -135,14 +135,21 @@ def _start_heartbeat(sender: Any = None, **_: Any) -> None:
 
 @signals.worker_ready.connect
 def _preload_torch(**_: Any) -> None:
-    """Import torch once, in the background, when the worker starts: the learned box mask
-    (calibration/boxnet.py) would otherwise pay its ~1 s import inside the first calibration."""
+    """Import torch and compile the box fits' loops once, in the background, when the worker
+    starts: the learned box mask (calibration/boxnet.py) would otherwise pay its ~1 s import,
+    and the fits (calibration/kernels.py) their compile, inside the first calibration."""
 
     def load() -> None:
         try:
             import torch  # noqa: F401
         except ImportError:  # the box net then says so when used
             log.warning("torch is not importable; the learned box mask is unavailable")
+        try:  # the box fits' compiled loops: seconds to compile once per machine
+            from worker.pipeline.calibration.kernels import warm_up
+
+            warm_up()
+        except Exception:  # the fits compile on first use instead
+            log.exception("could not warm up the calibration kernels")
 
     threading.Thread(target=load, name="preload-torch", daemon=True).start()
 

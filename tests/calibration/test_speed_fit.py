@@ -2,7 +2,9 @@
 
 The silhouette is filled only over the window its faces touch, the soft IoU is summed over that
 window, the projections apply K by hand, the occlusion test runs over all faces at once, a
-scouting search can be stopped and continued: each is checked here against the plain version.
+scouting search can be stopped and continued, the edge cost and the silhouette's polygons run
+compiled (``kernels``), the point map is cast around the front face only: each is checked here
+against the plain version.
 """
 
 from __future__ import annotations
@@ -14,7 +16,13 @@ import numpy as np
 import pytest
 
 from worker.pipeline.calibration.box import BoxPose
-from worker.pipeline.calibration.boxedges import EdgeFitParams, _project_edges, chamfer, edge_map
+from worker.pipeline.calibration.boxedges import (
+    EdgeFitParams,
+    _project_edges,
+    chamfer,
+    chamfer_numpy,
+    edge_map,
+)
 from worker.pipeline.calibration.boxedges import edge_points as edge_points_
 from worker.pipeline.calibration.boxfit import (
     BoxFitParams,
@@ -130,7 +138,7 @@ def test_chamfer_flat_lookup_is_the_bilinear_lookup() -> None:
     params = EdgeFitParams()
     emap = edge_map(img, np.ones((360, 640), bool), params)
     pose = BoxPose(30.0, 2.0, 5.0, 0.9, 320.0, 190.0, 520.0, (640, 360))
-    d, _ = chamfer(pose, emap, params)
+    d, _ = chamfer_numpy(pose, emap, params)
     s = edge_points_(pose)
     px, theta = s.px[s.visible] * emap.scale, s.theta[s.visible]
     b, h, w = emap.dist.shape
@@ -145,6 +153,30 @@ def test_chamfer_flat_lookup_is_the_bilinear_lookup() -> None:
     out = ~((px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h))
     ref[out] = params.truncate_px
     assert np.array_equal(d, ref)
+    assert np.allclose(chamfer(pose, emap, params)[0], ref, rtol=0, atol=1e-9)
+
+
+def test_compiled_chamfer_is_the_numpy_chamfer() -> None:
+    """The compiled kernel (``kernels``) sees the same samples, in the same order, at the
+    same distances (to rounding), whatever the pose: in view, cut by the image, behind."""
+    from worker.pipeline.calibration import kernels
+
+    assert kernels.compiled() is not None  # numba comes with umap-learn
+    img = np.zeros((360, 640, 3), np.uint8)
+    cv2.rectangle(img, (200, 120), (440, 260), (255, 255, 255), -1)
+    cv2.line(img, (100, 300), (560, 80), (128, 128, 128), 2)
+    params = EdgeFitParams()
+    emap = edge_map(img, np.ones((360, 640), bool), params)
+    seen = 0
+    for v in RNG.uniform(LO, HI, size=(200, 7)):
+        pose = _pose(v * [1, 1, 1, 1, 3.2, 3.2, 3.2], (640, 360))
+        for tau in (None, 15.0):
+            d, inner = chamfer(pose, emap, params, tau)
+            ref, ref_inner = chamfer_numpy(pose, emap, params, tau)
+            assert np.array_equal(inner, ref_inner)
+            assert np.allclose(d, ref, rtol=0, atol=1e-9)
+            seen += int((d < params.truncate_px).sum())
+    assert seen > 100  # some samples fall near an edge, not all at the truncation
 
 
 def _bowl(x: np.ndarray) -> float:
@@ -181,3 +213,69 @@ def test_scouting_keeps_the_best_of_the_continued_searches() -> None:
     pruned = _scout(_bowl, starts, step, BoxFitParams(scout_iter=80, scout_first_iter=30,
                                                        scout_keep=1))  # fmt: skip
     assert len(pruned) == 4 and pruned[0].nit > pruned[1].nit
+
+
+def test_compiled_coverage_is_the_numpy_coverage(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The silhouette's polygons computed compiled (``kernels.face_quads``) fill the very same
+    pixels, whatever the pose: in view, cut by the roi, behind or beside the camera."""
+    from worker.pipeline.calibration import boxfit, kernels
+
+    jit = kernels.compiled()
+    assert jit is not None
+    roi = (10, 5, 190, 110)
+    odd = [_pose([30.0, 0.0, 0.0, d, u, 56.0, 170.0]) for d in (0.05, 0.2) for u in (100.0, -900.0)]
+    poses = POSES + odd + [_pose(v) for v in RNG.uniform(LO, HI, size=(300, 7))]
+    fast = [(ss, boxfit._coverage(p, ss, roi)) for p in poses for ss in (1, 3)]
+    monkeypatch.setattr(kernels, "compiled", lambda: None)  # the numpy version
+    drawn = 0
+    for (ss, (cover, bx, by)), pose in zip(fast, [p for p in poses for _ in (1, 3)], strict=True):
+        ref, rx, ry = boxfit._coverage(pose, ss, roi)
+        assert (bx, by) == (rx, ry) and np.array_equal(cover, ref)
+        drawn += cover.size > 0
+    assert 100 < drawn < len(fast)  # most poses draw something, the odd ones nothing
+
+
+@pytest.mark.parametrize("classes", [3, 2])
+def test_point_map_casts_only_the_front_window(classes: int) -> None:
+    """The point map is cast over a window around the front face only; the front face and the
+    pitch read from it are those of the whole box's cast (a 3-class mask gives the front face;
+    a box-only one, as the colour and learned masks, takes the fitted model's)."""
+    from worker.pipeline.calibration import pointmap
+    from worker.pipeline.calibration.masks import FRONT, REST
+    from worker.pipeline.calibration.normals import estimate_pitch
+    from worker.pipeline.calibration.pointmap import BoxGeometryPointMap, raycast
+
+    for pose in (BoxPose(33.0, 3.0, 6.0, 0.8, 330.0, 200.0, 480.0, (640, 360)),
+                 BoxPose(12.0, -4.0, -20.0, 0.6, 300.0, 230.0, 430.0, (640, 360)),
+                 BoxPose(55.0, 1.0, 15.0, 1.1, 340.0, 170.0, 520.0, (640, 360))):  # fmt: skip
+        _, mask = raycast(pose)
+        if classes == 2:
+            mask = np.where(mask > 0, REST, 0).astype(np.uint8)
+        cast: list[tuple[BoxPose, tuple[int, int, int, int]]] = []
+
+        def recorded(p: BoxPose, roi: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+            cast.append((p, roi))  # noqa: B023 - called within this iteration only
+            return raycast(p, roi)
+
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(pointmap, "raycast", recorded)
+            pm = BoxGeometryPointMap(edges=None).point_map(np.zeros((360, 640, 3), np.uint8), mask)
+        ((fitted, roi),) = cast
+        whole, model = raycast(fitted)
+        front = mask == FRONT if classes == 3 else (model == FRONT) & (mask > 0)
+        assert front.any() and np.array_equal(pm.front, front)
+        roll = fitted.roll_deg
+        assert estimate_pitch(pm.points, pm.front, roll) == estimate_pitch(whole, front, roll)
+        x0, y0, x1, y1 = roi
+        ys, xs = np.nonzero(mask)
+        assert (x1 - x0) * (y1 - y0) < 0.75 * (np.ptp(xs) + 9) * (np.ptp(ys) + 9)  # not the box's
+
+
+def test_warm_up_compiles_both_kernels() -> None:
+    """What a worker runs when it starts leaves both loops compiled for the fits' types."""
+    from worker.pipeline.calibration import kernels
+
+    kernels.warm_up()
+    jit = kernels.compiled()
+    assert jit is not None
+    assert jit.chamfer_samples.signatures and jit.face_quads.signatures

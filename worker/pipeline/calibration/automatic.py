@@ -113,11 +113,20 @@ RESTART_MIN_CONFIDENCE = 0.05
 # 2.0°, max 2.4°; 100520-100599, looked at once with two everywhere: 61 of 80 (56 on confidence,
 # 2 on the spread, 3 on the restarts, those within 0.6°), median 0.5°, p95 1.8°, max 4.9° (on
 # confidence alone).
+# Re-timed with the fits' inner loops compiled (``kernels``; the same fits: 200 tuning scenes
+# gave the same verdicts, pitches within 1e-13°): on one machine in one minute (load ~5, pose
+# 29-36 ms/frame), the worst case (spread, then two restarts) took 1.95-1.98 s instead of
+# 3.67-3.93 s: 4.1-4.5 % of pose time instead of 9.5-9.8 %; two restarts 0.36-0.45 s.
 RESTART_COUNT = 2
 # Confident estimates get no restarts: on 758 tuning scenes (``bench_calibration_trust.py
 # --confident``) refusing a restart spread over RESTART_MAX_DEG there removed every fit over 4°
 # but cost 50 right ones (coverage 74 -> 67 %) and ~0.9 s per recording; no cut of fit IoU,
-# edge support or per-frame spread did better (2026-12-15).
+# edge support or per-frame spread did better (2026-12-15). Re-measured once the restarts were
+# cheap (``kernels``; the same 758 scenes, all four restarts of the 478 trusted on confidence):
+# refusing where the first two settle over 1.0° away removes both fits over 4° (5.5°, 4.9°) but
+# 44 right ones (1.5°: the 4.9° one only, 27 right ones lost); replacing the estimate by the
+# restarts' median where they agree (within 0.3-1.0°) but sit 0.5-1.0° away removes neither
+# (the 5.5° one's restarts sit within 1.1° of it, on its wrong side) and can add a 7.2° error.
 
 # The range a BBT camera uses: level to steeply down, nearly level side to side. A few degrees
 # of slack keep an accurate estimate at the edge of the range from being refused.

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from worker.pipeline.calibration import kernels
 from worker.pipeline.calibration.box import (
     BOX_HEIGHT_M,
     BOX_LENGTH_M,
@@ -33,7 +34,12 @@ from worker.pipeline.calibration.box import (
     BoxPose,
     box_axes,
 )
-from worker.pipeline.calibration.boxfit import BoxFitParams, _nelder_mead, silhouette_cost
+from worker.pipeline.calibration.boxfit import (
+    BoxFitParams,
+    SilhouetteCost,
+    _nelder_mead,
+    silhouette_cost,
+)
 
 _L, _W, _H = BOX_LENGTH_M / 2, BOX_WIDTH_M / 2, BOX_HEIGHT_M
 _F, _P = FLOOR_HEIGHT_M, PARTITION_HEIGHT_M
@@ -332,11 +338,11 @@ def edge_points(pose: BoxPose, spacing_m: float = 0.008) -> EdgeSamples:
     return EdgeSamples(*_project_edges(pose, spacing_m, only_visible=False))
 
 
-def chamfer(
+def chamfer_numpy(
     pose: BoxPose, emap: EdgeMap, params: EdgeFitParams, truncate_px: float | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Truncated distance (work px) of each visible model edge point to the image's edges of its
-    orientation, and whether each is inner: ((M,), (M,) bool) over the visible points."""
+    """``chamfer`` in numpy: the definition the compiled one (``kernels``) is tested
+    against, and what runs where numba is missing."""
     # only the visible samples are projected: the fits call this thousands of times
     px, theta, seen, edge = _project_edges(pose, params.spacing_m, only_visible=True)
     px, theta, inner = px[seen] * emap.scale, theta[seen], edge[seen] >= FIRST_INNER
@@ -359,6 +365,33 @@ def chamfer(
     return d, inner
 
 
+_FACE_TABLE = np.array(_FACES, float)  # (6, 8), for the compiled occlusion test
+
+
+def chamfer(
+    pose: BoxPose, emap: EdgeMap, params: EdgeFitParams, truncate_px: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Truncated distance (work px) of each visible model edge point to the image's edges of its
+    orientation, and whether each is inner: ((M,), (M,) bool) over the visible points.
+
+    The fits call this thousands of times: it runs compiled (``kernels``, a fifth of the
+    numpy version's time or less), with ``chamfer_numpy``'s arithmetic (equal to rounding).
+    """
+    jit = kernels.compiled()
+    if jit is None:
+        return chamfer_numpy(pose, emap, params, truncate_px)
+    local, _, _, edge = _samples(params.spacing_m)
+    p = pose
+    values = (float(p.pitch_deg), float(p.roll_deg), float(p.yaw_deg), float(p.distance_m),
+              float(p.u), float(p.v), float(p.focal_px))  # fmt: skip
+    d, inner = np.empty(len(local)), np.empty(len(local), bool)
+    m = jit.chamfer_samples(values, p.size, BOX_HEIGHT_M, local, _probes(params.spacing_m, True),
+                            _probes(params.spacing_m, False), edge, _edge_dirs(), _FACE_TABLE,
+                            emap.dist, float(emap.scale), float(truncate_px or params.truncate_px),
+                            FIRST_INNER, d, inner)  # fmt: skip
+    return d[:m], inner[:m]
+
+
 def edge_evidence(pose: BoxPose, emap: EdgeMap, params: EdgeFitParams) -> tuple[float, float,
                                                                               float]:  # fmt: skip
     """(mean chamfer px, support, inner support) of a pose's visible edges on an edge map."""
@@ -369,6 +402,19 @@ def edge_evidence(pose: BoxPose, emap: EdgeMap, params: EdgeFitParams) -> tuple[
     return float(d.mean()), float(near.mean()), float(near[inner].mean()) if inner.any() else 0.0
 
 
+def edge_costs(
+    still: np.ndarray,
+    box_mask: np.ndarray,
+    params: EdgeFitParams,
+    fit_params: BoxFitParams,
+    weight: np.ndarray | None = None,
+) -> tuple[EdgeMap, SilhouetteCost]:
+    """What ``refine_with_edges`` matches a pose against, whatever its start: the image's edge
+    map and the silhouette cost (arguments as there)."""
+    box_mask = np.asarray(box_mask, bool)
+    return edge_map(still, box_mask, params), silhouette_cost(box_mask, fit_params, weight)
+
+
 def refine_with_edges(
     still: np.ndarray,
     box_mask: np.ndarray,
@@ -376,6 +422,7 @@ def refine_with_edges(
     params: EdgeFitParams | None = None,
     fit_params: BoxFitParams | None = None,
     weight: np.ndarray | None = None,
+    costs: tuple[EdgeMap, SilhouetteCost] | None = None,
 ) -> EdgeFit:
     """Refine a silhouette fit on the image's edges.
 
@@ -386,15 +433,15 @@ def refine_with_edges(
         start: the silhouette fit's pose (full size).
         params: edge settings; fit_params: the silhouette fit's (its cost is kept).
         weight: (H, W) per-pixel mask trust, as for ``boxfit.fit_box``.
+        costs: ``edge_costs`` of these inputs, when the caller refines several starts on them
+            (``restarts``); made here when None.
 
     Returns:
         EdgeFit with the refined pose and its edge evidence.
     """
     params = params or EdgeFitParams()
     fit_params = fit_params or BoxFitParams()
-    box_mask = np.asarray(box_mask, bool)
-    emap = edge_map(still, box_mask, params)
-    sil = silhouette_cost(box_mask, fit_params, weight)
+    emap, sil = costs or edge_costs(still, box_mask, params, fit_params, weight)
 
     p0 = start.pitch_deg
     lo, hi = p0 - params.max_pitch_change_deg, min(p0 + params.max_pitch_change_deg,
@@ -402,8 +449,10 @@ def refine_with_edges(
 
     def cost_at(tau: float) -> Callable[[np.ndarray], float]:
         def cost(x: np.ndarray) -> float:
+            if not lo <= x[0] <= hi:
+                return 10.0  # (before the silhouette's cost, which would not change it)
             base = sil.cost(x)
-            if base >= 2.0 or not lo <= x[0] <= hi:
+            if base >= 2.0:
                 return 10.0
             d, _ = chamfer(sil.pose_of(x), emap, params, tau)
             mean = float(d.mean()) if d.size else tau

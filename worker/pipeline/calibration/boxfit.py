@@ -17,7 +17,8 @@ import cv2
 import numpy as np
 from scipy.optimize import OptimizeResult, minimize
 
-from worker.pipeline.calibration.box import BOX_LENGTH_M, BoxPose
+from worker.pipeline.calibration import kernels
+from worker.pipeline.calibration.box import _FACE_LOCAL, BOX_HEIGHT_M, BOX_LENGTH_M, BoxPose
 from worker.pipeline.camera import DEFAULT_HFOV_DEG, focal_from_hfov
 from worker.pipeline.errors import CalibrationError
 
@@ -96,6 +97,9 @@ def _coverage(pose: BoxPose, supersample: int, roi: Roi) -> tuple[np.ndarray, in
     renders thousands of poses and the averaging costs in proportion to the area. The faces are
     shifted by whole pixels, so the window's pixels are those of the whole roi's render.
     """
+    jit = kernels.compiled()
+    if jit is not None:
+        return _coverage_compiled(jit, pose, supersample, roi)
     x0, y0, x1, y1 = roi
     w, h = x1 - x0, y1 - y0
     polys = pose.face_polygons() - [x0, y0]
@@ -112,6 +116,41 @@ def _coverage(pose: BoxPose, supersample: int, roi: Roi) -> tuple[np.ndarray, in
     ss = supersample
     fine = np.zeros(((by1 - by0) * ss, (bx1 - bx0) * ss), np.uint8)
     quads = np.round(((polys - [bx0, by0] + 0.5) * ss - 0.5) * 16).astype(np.int32)
+    for pts in quads:
+        cv2.fillPoly(fine, [pts], (255,), lineType=cv2.LINE_8, shift=4)
+    if ss == 1:
+        return fine, bx0, by0
+    return cv2.resize(fine, (bx1 - bx0, by1 - by0), interpolation=cv2.INTER_AREA), bx0, by0
+
+
+def _coverage_compiled(
+    jit: kernels.Kernels, pose: BoxPose, supersample: int, roi: Roi
+) -> tuple[np.ndarray, int, int]:
+    """``_coverage`` with the polygons compiled (``kernels.face_quads``): the same fill, the
+    polygons in a tenth of the time."""
+    p = pose
+    values = (float(p.pitch_deg), float(p.roll_deg), float(p.yaw_deg), float(p.distance_m),
+              float(p.u), float(p.v), float(p.focal_px))  # fmt: skip
+    return _coverage_of(jit, values, p.size, supersample, roi)
+
+
+def _coverage_of(
+    jit: kernels.Kernels,
+    values: tuple[float, float, float, float, float, float, float],
+    size: tuple[int, int],
+    supersample: int,
+    roi: Roi,
+) -> tuple[np.ndarray, int, int]:
+    """``_coverage_compiled`` of a pose given as its seven values (as ``BoxPose``'s fields) and
+    image size: the fit's cost calls it without building the pose."""
+    quads = np.empty((6, 4, 2), np.int32)
+    window = np.empty(4, np.int64)
+    if not jit.face_quads(values, size, roi, supersample, _FACE_LOCAL, BOX_HEIGHT_M, quads,
+                          window):  # fmt: skip
+        return np.zeros((0, 0), np.uint8), 0, 0
+    bx0, by0, bx1, by1 = (int(v) for v in window)
+    ss = supersample
+    fine = np.zeros(((by1 - by0) * ss, (bx1 - bx0) * ss), np.uint8)
     for pts in quads:
         cv2.fillPoly(fine, [pts], (255,), lineType=cv2.LINE_8, shift=4)
     if ss == 1:
@@ -286,10 +325,15 @@ def silhouette_cost(
             return 2.0
         # the pose at the working size straight from x (as pose_of(x), scaled)
         f = f0 * math.exp(x[6]) if params.focal_px is None else f0
-        small = BoxPose(float(x[0]), float(x[1]), float(x[2]), math.exp(x[3]),
-                        (float(x[4]) * w + 0.5) * sx - 0.5, (float(x[5]) * h + 0.5) * sy - 0.5,
-                        f * sx, small_size)  # fmt: skip
-        fit = scored.soft_iou(*_coverage(small, params.supersample, roi))
+        values = (float(x[0]), float(x[1]), float(x[2]), math.exp(x[3]),
+                  (float(x[4]) * w + 0.5) * sx - 0.5, (float(x[5]) * h + 0.5) * sy - 0.5,
+                  f * sx)  # fmt: skip
+        jit = kernels.compiled()
+        if jit is not None:  # the same coverage, without building the pose
+            cover = _coverage_of(jit, values, small_size, params.supersample, roi)
+        else:
+            cover = _coverage(BoxPose(*values, small_size), params.supersample, roi)
+        fit = scored.soft_iou(*cover)
         return 1.0 - fit + params.focal_prior_weight * float(x[6]) ** 2
 
     return SilhouetteCost(cost, pose_of, f0, params.focal_px is not None)

@@ -141,10 +141,10 @@ def segment_box_net(rgb: np.ndarray, threshold: float = THRESHOLD) -> np.ndarray
     if n <= 1:
         return np.zeros((h, w), np.uint8)
     best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    filled = fill_holes(np.where(lab == best, 255, 0).astype(np.uint8))
+    filled = fill_holes((lab == best).astype(np.uint8) * np.uint8(255))
     if work != (w, h):
         filled = np.asarray(cv2.resize(filled, (w, h), interpolation=cv2.INTER_NEAREST))
-    return np.where(filled > 0, REST, 0).astype(np.uint8)
+    return (filled > 0).astype(np.uint8) * np.uint8(REST)  # uint8 throughout (as wood's)
 
 
 class BoxNetSegmenter:

@@ -16,7 +16,14 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from worker.pipeline.calibration.box import BoxPose, box_faces, ray_hits
+from worker.pipeline.calibration.box import (
+    BOX_HEIGHT_M,
+    BoxPose,
+    box_axes,
+    box_corners,
+    box_faces,
+    ray_hits,
+)
 from worker.pipeline.calibration.boxedges import EdgeFitParams, refine_with_edges
 from worker.pipeline.calibration.boxfit import BoxFit, BoxFitParams, Roi, fit_box, fit_confidence
 from worker.pipeline.calibration.masks import FRONT, REST
@@ -30,11 +37,14 @@ class PointMap:
     """A point map for one frame.
 
     Attributes:
-        points: (H, W, 3) camera-frame points (OpenCV axes); NaN where unknown.
+        points: (H, W, 3) camera-frame points (OpenCV axes); NaN where unknown (a source may
+            fill only a window around what the pitch is read from: ``front``'s bounding box
+            and the next row and column).
         front: (H, W) bool, the box's front-face pixels to take the median over.
         confidence: in [0, 1], how much the source trusts its map.
         details: JSON-serialisable extras (e.g. a fitted pose, focal length).
-        model_mask: (H, W) uint8 3-class mask the source itself sees (a fitted model), or None.
+        model_mask: (H, W) uint8 3-class mask the source itself sees (a fitted model, over the
+            window of ``points``), or None.
     """
 
     points: np.ndarray
@@ -122,6 +132,24 @@ def raycast(pose: BoxPose, roi: Roi | None = None) -> tuple[np.ndarray, np.ndarr
     return points, mask
 
 
+def _front_window(pose: BoxPose, roi: Roi) -> Roi:
+    """The part of ``roi`` (x0, y0, x1, y1 pixels) where the model's front face can be hit, and
+    the next row and column: the projected face's bounding box, with two pixels of margin for
+    rounding (a ray hits the face only inside its projection); ``roi`` itself when the face is
+    not wholly in front of the camera."""
+    up = box_axes(pose.yaw_deg)[2]
+    quad = box_corners(pose.yaw_deg, pose.box_center())[:2]  # front-left, front-right (top)
+    quad = np.vstack([quad, quad - BOX_HEIGHT_M * up])  # and their feet
+    cam = quad @ pose.rotation
+    if not (np.isfinite(cam).all() and (cam[:, 2] > 1e-6).all()):
+        return roi
+    px = pose.project(quad)
+    lo, hi = np.floor(px.min(axis=0)).astype(int) - 2, np.ceil(px.max(axis=0)).astype(int) + 3
+    x0, y0 = max(roi[0], int(lo[0])), max(roi[1], int(lo[1]))
+    x1, y1 = min(roi[2], int(hi[0])), min(roi[3], int(hi[1]))
+    return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else roi
+
+
 class BoxGeometryPointMap:
     """Point map of the fitted known-size box model (no learned depth)."""
 
@@ -166,13 +194,22 @@ class BoxGeometryPointMap:
                     "edge_support": round(ef.support, 3),
                     "edge_inner_support": round(ef.inner_support, 3)}  # fmt: skip
         h, w = mask.shape
-        ys, xs = np.nonzero(mask > 0)
-        pad = 4
-        roi = (max(int(xs.min()) - pad, 0), max(int(ys.min()) - pad, 0),
-               min(int(xs.max()) + pad + 1, w), min(int(ys.max()) + pad + 1, h))  # fmt: skip
-        points, model_mask = raycast(fit.pose, roi)
+        # The pitch is read over the front face only (``normals.estimate_pitch``: its bounding
+        # box and the next row and column, for the forward differences): only a window around
+        # it is cast, under half the box's (issue 11: calibration time).
         front = mask == FRONT
-        if not front.any():
+        if front.any():
+            rows, cols = np.flatnonzero(front.any(axis=1)), np.flatnonzero(front.any(axis=0))
+            roi = (int(cols[0]), int(rows[0]), min(int(cols[-1]) + 2, w),
+                   min(int(rows[-1]) + 2, h))  # fmt: skip
+            points, model_mask = raycast(fit.pose, roi)
+        else:
+            ys, xs = np.nonzero(mask > 0)
+            pad = 4
+            roi = _front_window(fit.pose, (max(int(xs.min()) - pad, 0), max(int(ys.min()) - pad, 0),
+                                           min(int(xs.max()) + pad + 1, w),
+                                           min(int(ys.max()) + pad + 1, h)))  # fmt: skip
+            points, model_mask = raycast(fit.pose, roi)
             front = (model_mask == FRONT) & (mask > 0)
         # Whether the colour prior takes the table for the box on this frame (the mask is then
         # the learned one; it can be elsewhere too, where the two disagree: wood.prefer_learned).

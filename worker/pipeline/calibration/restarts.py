@@ -21,7 +21,7 @@ import numpy as np
 
 from worker.pipeline.calibration.automatic import RESTART_COUNT, RESTART_MAX_DEG, needs_restarts
 from worker.pipeline.calibration.box import BoxPose
-from worker.pipeline.calibration.boxedges import EdgeFitParams, refine_with_edges
+from worker.pipeline.calibration.boxedges import EdgeFitParams, edge_costs, refine_with_edges
 from worker.pipeline.calibration.boxfit import BoxFitParams
 
 # (which pose, pitch offset in degrees): the silhouette start ±6° (the edge search's coarse
@@ -63,13 +63,15 @@ def restart_pitches(
         start, refined: the silhouette fit's pose and the edge-refined one (full size).
         edges, fit: the settings the refinement ran with.
         stop_past_deg: stop after the first restart that settles further than this from
-            ``refined``'s pitch (the verdict is then known; each restart costs ~0.5 s);
+            ``refined``'s pitch (the verdict is then known; each restart costs ~0.2 s at 1080p
+            since the edge cost is compiled, ``kernels``; ~0.45 s before);
             None runs them all.
         count: run only the first ``count`` of ``restart_poses`` (``automatic.RESTART_COUNT``).
     """
     pitches: list[float] = []
+    costs = edge_costs(image, box_mask, edges, fit, weight)  # the same for every restart
     for p in restart_poses(start, refined)[:count]:
-        got = refine_with_edges(image, box_mask, p, edges, fit, weight).pose.pitch_deg
+        got = refine_with_edges(image, box_mask, p, edges, fit, weight, costs).pose.pitch_deg
         pitches.append(round(float(got), 3))
         if stop_past_deg is not None and abs(pitches[-1] - refined.pitch_deg) > stop_past_deg:
             break

@@ -90,7 +90,8 @@ def in_wood_band(rgb: tuple[float, float, float], params: WoodColorParams) -> bo
 def looks_like_table(box: np.ndarray, params: WoodColorParams) -> bool:
     """Whether a (H, W) bool colour mask is more table than box: it covers much of the frame,
     or runs along most of its edges (a box, even a cut-off one, touches one or two)."""
-    if box.mean() > params.table_area_frac:
+    # counted, not averaged: the same fraction, a tenth of the time at 1080p (30 frames each)
+    if np.count_nonzero(box) / box.size > params.table_area_frac:
         return True
     edges = (box[0], box[-1], box[:, 0], box[:, -1])
     return sum(bool(e.mean() > 0.05) for e in edges) >= params.table_edges
@@ -107,7 +108,7 @@ def prefer_learned(colour: np.ndarray, learned: np.ndarray, params: WoodColorPar
     """
     if looks_like_table(colour, params):
         return True
-    if learned.mean() < params.learned_min_area_frac:
+    if np.count_nonzero(learned) / learned.size < params.learned_min_area_frac:
         return False
     union = np.count_nonzero(colour | learned)
     agreement = np.count_nonzero(colour & learned) / union if union else 0.0
@@ -155,10 +156,11 @@ def segment_wood(rgb: np.ndarray, params: WoodColorParams) -> np.ndarray:
     excess = np.clip(hsv[..., 1].astype(float) - params.sat[0], 0, None)
     weight = np.bincount(lab.ravel(), weights=excess.ravel(), minlength=n)[1:]
     best = 1 + int(np.argmax(weight))
-    m = np.where(lab == best, 255, 0).astype(np.uint8)
+    m = (lab == best).astype(np.uint8) * np.uint8(255)
     m = fill_holes(m)
     big = cv2.resize(m, (w, h), interpolation=cv2.INTER_LINEAR) >= 128
-    return np.where(big, REST, 0).astype(np.uint8)
+    # uint8 throughout: np.where's int64 detour costs ~5 ms a 1080p frame (issue 11: time)
+    return big.astype(np.uint8) * np.uint8(REST)
 
 
 def fill_holes(mask: np.ndarray) -> np.ndarray:
