@@ -319,10 +319,7 @@ def h4_rows(tmp: Path) -> list[list[str]]:
     composite test (a real hand refused, the search then took the other person's), so the
     refusal moved after the search; looked at a second time with that final code (17:21):
     the same but thumbs block big 0.45 (its 42 refused hands all lay over 0.8 palm lengths from
-    the clean clip's hand; valid frames with such a hand 68 -> 28). Looked at a third time
-    (19:50, filtering as of 19:30), to check the re-detection after an off-forearm refusal
-    (``forearm.continues_forearm``, ``within_reach``) with its rule frozen, paired in one
-    process with it turned off: every H4 row the same with and without it."""
+    the clean clip's hand; valid frames with such a hand 68 -> 28)."""
     extra = (("brace high", "brace", (25, 25, 30), -0.2, 1.0, 1.3),
              ("brace skin", "brace", (190, 150, 125)),
              ("bar low", "bar", (150, 120, 90), -0.25, 1.0, 1.2),

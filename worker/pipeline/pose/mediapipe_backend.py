@@ -15,14 +15,7 @@ import numpy as np
 
 from worker.pipeline.errors import BackendUnavailableError
 from worker.pipeline.pose.base import BODY_INDEX, J_BODY, J_HAND, Hand, PoseFrame, register
-from worker.pipeline.pose.forearm import (
-    ARM_FROM_HAND,
-    REDETECTED,
-    arm_seen_by_hand,
-    continues_forearm,
-    off_forearm,
-    within_reach,
-)
+from worker.pipeline.pose.forearm import ARM_FROM_HAND, arm_seen_by_hand, off_forearm
 from worker.pipeline.pose.selection import (
     PatientTrack,
     SelectionParams,
@@ -42,8 +35,6 @@ _MP_KNUCKLES = {"left": (17, 19, 21), "right": (18, 20, 22)}
 # neighbour's hand): the hand is measured, the arm is not (the wrist's visibility is zeroed).
 HELD = "pose wrist off the tracked hand (on another hand?); arm not measured"
 _LOST_FRAMES = 3
-# Palm detection's threshold when looking again after an off-forearm refusal.
-_REDETECT_CONFIDENCE = 0.2
 
 
 class MediaPipePoseEstimator:
@@ -57,10 +48,7 @@ class MediaPipePoseEstimator:
         reacquire: when no acceptable hand was found, look again at once in a tight square
             derived from this frame's wrist, elbow and the pose's knuckle points, with palm
             detection forced (as Holistic derives its hand region from the pose); the search
-            square also grows ``widen_lost`` times while the hand stays lost. And when the
-            hand found is refused as slid down the forearm (``off_forearm``), look again there
-            and further on along the forearm, taking a hand only where it continues the
-            forearm (``continues_forearm``; ``selection.redetect`` turns this off).
+            square also grows ``widen_lost`` times while the hand stays lost.
         follow_hand: centre the next frame's search square on the hand found (a pose wrist
             stuck on a brace lags behind the hand); else on the pose wrist.
         max_num_hands: hands tracked at once (in the square or on the whole frame).
@@ -109,7 +97,6 @@ class MediaPipePoseEstimator:
         self._selection = selection or SelectionParams()
         self._pose = None
         self._hands = None
-        self._redetect_hands = None
         self._track: PatientTrack | None = None
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="hands") if concurrent else None
         self.reset()
@@ -130,26 +117,17 @@ class MediaPipePoseEstimator:
             self._still_hands = solutions.hands.Hands(
                 static_image_mode=True, model_complexity=1, max_num_hands=2, **self._options
             )
-        if self._reacquire and self._selection.redetect:
-            # Low confidence: under a bar or a block the palm scores low, and what is found is
-            # kept only where it continues the forearm (``continues_forearm``).
-            self._redetect_hands = solutions.hands.Hands(
-                static_image_mode=True, model_complexity=1, max_num_hands=2,
-                min_detection_confidence=_REDETECT_CONFIDENCE,
-            )  # fmt: skip
         self._track = None
         self._crop = None
         self._lost = 0
         self._prev_hand = None
         self._held = 0
-        self._palm_px: float | None = None
-        self._last: tuple[np.ndarray, int] | None = None  # last hand measured, frames since
 
     def close(self) -> None:
-        for model in (self._pose, self._hands, self._still_hands, self._redetect_hands):
+        for model in (self._pose, self._hands, self._still_hands):
             if model is not None:
                 model.close()
-        self._pose = self._hands = self._still_hands = self._redetect_hands = None
+        self._pose = self._hands = self._still_hands = None
 
     def __del__(self) -> None:
         if getattr(self, "_pool", None) is not None:
@@ -203,17 +181,6 @@ class MediaPipePoseEstimator:
         # behind a lagging pose wrist, sent the search onto the other person's hand).
         off = "" if found is None or by_track else off_forearm(found[0][0], body_image, hand,
                                                                 self._selection)  # fmt: skip
-        redetected = None
-        if off and self._reacquire and self._selection.redetect:
-            redetected = self._redetect(rgb, lm, body_image, hand)
-            if redetected is not None:
-                found, off = redetected, ""
-        if found is not None and not off and redetected is None:
-            self._keep_palm(found[0])
-        if self._last is not None:
-            self._last = (self._last[0], self._last[1] + 1)
-        if found is not None and not off:
-            self._last = (found[0][0], 0)
         if found is None or off:
             note = off or ("no hand detected" if not hands.multi_hand_landmarks else
                            f"{hand} hand not found near the {hand} wrist")  # fmt: skip
@@ -233,55 +200,7 @@ class MediaPipePoseEstimator:
         seen = arm_seen_by_hand(vis, body_image, hand_image, score, hand, width_px,
                                 self._selection)  # fmt: skip
         note = ARM_FROM_HAND if (seen != vis).any() else ""
-        if redetected is not None:
-            note = f"{REDETECTED}; {note}" if note else REDETECTED
         return PoseFrame(body_world, body_image, seen, hand_world, hand_image, score, note)
-
-    def _keep_palm(self, image: np.ndarray) -> None:
-        """Follow the measured hand's palm length (image (21, 2) px, wrist -> middle MCP) for
-        ``continues_forearm`` (a slow average: the palm's image length changes with its turn)."""
-        palm = float(np.linalg.norm(image[9] - image[0]))
-        if np.isfinite(palm) and palm > 0:
-            self._palm_px = palm if self._palm_px is None else 0.8 * self._palm_px + 0.2 * palm
-
-    def _redetect(
-        self, rgb: np.ndarray, lm: Any, body_image: np.ndarray, hand: Hand
-    ) -> tuple[np.ndarray, np.ndarray, float] | None:
-        """After an ``off_forearm`` refusal: palm detection forced (at a low threshold) on the
-        pose's hand region (``reacquire_box``), then on a square further on along the forearm
-        (where a pose wrist lagging on a covered fist leaves the hand), and a hand found there
-        taken only if it ``continues_forearm``: (image (21, 2) px, local (21, 3) m, score)."""
-        h, w = rgb.shape[:2]
-        wrist = body_image[BODY_INDEX[f"{hand}_wrist"]]
-        forearm = wrist - body_image[BODY_INDEX[f"{hand}_elbow"]]
-        if self._redetect_hands is None or not np.isfinite(forearm).all():
-            return None
-        knuckles = np.array([(lm[i].x * w, lm[i].y * h) for i in _MP_KNUCKLES[hand]])
-        tight = reacquire_box(wrist, wrist - forearm, knuckles, (w, h))
-        ahead = square_around(wrist + 0.5 * forearm, 1.2 * float(np.linalg.norm(forearm)), (w, h))
-        for box in (tight, ahead):
-            if box is None:
-                continue
-            x0, y0, x1, y1 = box
-            result = self._redetect_hands.process(np.ascontiguousarray(rgb[y0:y1, x0:x1]))
-            best: tuple[float, np.ndarray, int] | None = None
-            for i, d in enumerate(result.multi_hand_landmarks or []):
-                image = np.array([(x0 + p.x * (x1 - x0), y0 + p.y * (y1 - y0)) for p in d.landmark])
-                if continues_forearm(image, body_image, hand, self._palm_px, self._selection):
-                    continue
-                last, since = self._last or (None, 0)
-                width = self._track.width_px if self._track and self._track.width_px else 1.0
-                if within_reach(image[0], last, since + 1, width, self._selection):
-                    continue
-                gap = float(np.linalg.norm(image[0] - wrist))
-                if best is None or gap < best[0]:
-                    best = (gap, image, i)
-            if best is not None:
-                _, image, i = best
-                hw = result.multi_hand_world_landmarks[i].landmark
-                score = float(result.multi_handedness[i].classification[0].score)
-                return image, np.array([(p.x, p.y, p.z) for p in hw]), score
-        return None
 
     def _by_track_only(
         self, image: np.ndarray, body_image: np.ndarray, vis: np.ndarray, hand: Hand
