@@ -32,6 +32,36 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 
+def _pose_frame(
+    pose: tuple[float, float, float, float, float, float, float],
+    size: tuple[int, int],
+    box_height: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A pose's camera-to-world rotation (3, 3), box axes (3, 3; rows ex, up, ez) and box
+    centre (3,) metres: ``BoxPose.rotation`` (``camera.camera_to_world``), ``box_axes`` and
+    ``box_center()``, as the kernels below need them."""
+    w, h = size[0], size[1]
+    p, r = math.radians(pose[0]), math.radians(pose[1])
+    c, s = math.cos(-p), math.sin(-p)
+    cr, sr = math.cos(r), math.sin(r)
+    rot = np.array([[cr, -sr, 0.0], [c * sr, c * cr, -s], [s * sr, s * cr, c]])
+    cy_, sy_ = math.cos(math.radians(pose[2])), math.sin(math.radians(pose[2]))
+    axes = np.array([[cy_, 0.0, -sy_], [0.0, -1.0, 0.0], [sy_, 0.0, cy_]])
+    f = pose[6]
+    ray = np.array([(pose[4] - (w - 1) / 2) / f, (pose[5] - (h - 1) / 2) / f, 1.0])
+    ray = ray / math.sqrt(ray[0] * ray[0] + ray[1] * ray[1] + ray[2] * ray[2])
+    centre = np.empty(3)
+    for j in range(3):
+        centre[j] = pose[3] * (rot[j, 0] * ray[0] + rot[j, 1] * ray[1] + rot[j, 2] * ray[2])
+    centre[1] += box_height / 2
+    return rot, axes, centre
+
+
+# The kernels call this name; ``compiled`` rebinds it to the compiled function before it
+# compiles them (numba resolves a global when it compiles a function that calls it).
+_pose_frame_c = _pose_frame
+
+
 def _chamfer_samples(
     pose: tuple[float, float, float, float, float, float, float],
     size: tuple[int, int],
@@ -67,21 +97,9 @@ def _chamfer_samples(
     Returns:
         How many samples are visible (the filled length of ``out_d`` and ``out_inner``).
     """
-    # BoxPose.rotation (camera.camera_to_world), box_axes (rows ex, up, ez), box_center()
     w, h = size[0], size[1]
-    p, r = math.radians(pose[0]), math.radians(pose[1])
-    c, s = math.cos(-p), math.sin(-p)
-    cr, sr = math.cos(r), math.sin(r)
-    rot = np.array([[cr, -sr, 0.0], [c * sr, c * cr, -s], [s * sr, s * cr, c]])
-    cy_, sy_ = math.cos(math.radians(pose[2])), math.sin(math.radians(pose[2]))
-    axes = np.array([[cy_, 0.0, -sy_], [0.0, -1.0, 0.0], [sy_, 0.0, cy_]])
     f = pose[6]
-    ray = np.array([(pose[4] - (w - 1) / 2) / f, (pose[5] - (h - 1) / 2) / f, 1.0])
-    ray = ray / math.sqrt(ray[0] * ray[0] + ray[1] * ray[1] + ray[2] * ray[2])
-    centre = np.empty(3)
-    for j in range(3):
-        centre[j] = pose[3] * (rot[j, 0] * ray[0] + rot[j, 1] * ray[1] + rot[j, 2] * ray[2])
-    centre[1] += box_height / 2
+    rot, axes, centre = _pose_frame_c(pose, size, box_height)
     # boxedges._project_edges: the camera in box coordinates, box coords -> camera frame
     cam_box = np.empty(3)
     origin = np.empty(3)
@@ -175,21 +193,9 @@ def _face_quads(
     Returns:
         False where nothing is drawn (the pose is behind or beside the camera, or off the roi).
     """
-    # as in _chamfer_samples
     w, h = size[0], size[1]
-    p, r = math.radians(pose[0]), math.radians(pose[1])
-    c, s = math.cos(-p), math.sin(-p)
-    cr, sr = math.cos(r), math.sin(r)
-    rot = np.array([[cr, -sr, 0.0], [c * sr, c * cr, -s], [s * sr, s * cr, c]])
-    cy_, sy_ = math.cos(math.radians(pose[2])), math.sin(math.radians(pose[2]))
-    axes = np.array([[cy_, 0.0, -sy_], [0.0, -1.0, 0.0], [sy_, 0.0, cy_]])
     f = pose[6]
-    ray = np.array([(pose[4] - (w - 1) / 2) / f, (pose[5] - (h - 1) / 2) / f, 1.0])
-    ray = ray / math.sqrt(ray[0] * ray[0] + ray[1] * ray[1] + ray[2] * ray[2])
-    centre = np.empty(3)
-    for j in range(3):
-        centre[j] = pose[3] * (rot[j, 0] * ray[0] + rot[j, 1] * ray[1] + rot[j, 2] * ray[2])
-    centre[1] += box_height / 2
+    rot, axes, centre = _pose_frame_c(pose, size, box_height)
     half_w, half_h = (w - 1) / 2, (h - 1) / 2
     polys = np.empty((6, 4, 2))
     lo0 = lo1 = math.inf
@@ -248,6 +254,8 @@ def compiled() -> Kernels | None:
         return None
     # error_model="numpy": a ray parallel to a face divides by zero to inf / NaN, as in numpy
     jit: Any = numba.njit(cache=True, nogil=True, error_model="numpy")
+    global _pose_frame_c
+    _pose_frame_c = jit(_pose_frame)
     return Kernels(jit(_chamfer_samples), jit(_face_quads))
 
 
