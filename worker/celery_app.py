@@ -120,10 +120,13 @@ _stop = threading.Event()
 
 @signals.worker_init.connect
 def _private_files(**_: Any) -> None:
-    """Videos, analyses and var files the worker writes are 0600 (folders 0700)."""
+    """Videos, analyses and var files the worker writes are 0600 (folders 0700); numba's
+    compiled code (umap, the box fits) is cached in the configured var folder."""
     from app.security import restrict_file_modes
 
-    restrict_file_modes(get_settings())
+    settings = get_settings()
+    restrict_file_modes(settings)
+    os.environ.setdefault("NUMBA_CACHE_DIR", str(settings.var_dir / "numba-cache"))
 
 
 @signals.worker_ready.connect
