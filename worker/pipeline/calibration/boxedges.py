@@ -381,14 +381,12 @@ def chamfer(
     if jit is None:
         return chamfer_numpy(pose, emap, params, truncate_px)
     local, _, _, edge = _samples(params.spacing_m)
-    p = pose
-    values = (float(p.pitch_deg), float(p.roll_deg), float(p.yaw_deg), float(p.distance_m),
-              float(p.u), float(p.v), float(p.focal_px))  # fmt: skip
     d, inner = np.empty(len(local)), np.empty(len(local), bool)
-    m = jit.chamfer_samples(values, p.size, BOX_HEIGHT_M, local, _probes(params.spacing_m, True),
-                            _probes(params.spacing_m, False), edge, _edge_dirs(), _FACE_TABLE,
-                            emap.dist, float(emap.scale), float(truncate_px or params.truncate_px),
-                            FIRST_INNER, d, inner)  # fmt: skip
+    m = jit.chamfer_samples(kernels.pose_values(pose), pose.size, BOX_HEIGHT_M, local,
+                            _probes(params.spacing_m, True), _probes(params.spacing_m, False),
+                            edge, _edge_dirs(), _FACE_TABLE, emap.dist, float(emap.scale),
+                            float(truncate_px or params.truncate_px), FIRST_INNER, d,
+                            inner)  # fmt: skip
     return d[:m], inner[:m]
 
 

@@ -99,7 +99,7 @@ def _coverage(pose: BoxPose, supersample: int, roi: Roi) -> tuple[np.ndarray, in
     """
     jit = kernels.compiled()
     if jit is not None:
-        return _coverage_compiled(jit, pose, supersample, roi)
+        return _coverage_of(jit, kernels.pose_values(pose), pose.size, supersample, roi)
     x0, y0, x1, y1 = roi
     w, h = x1 - x0, y1 - y0
     polys = pose.face_polygons() - [x0, y0]
@@ -123,25 +123,15 @@ def _coverage(pose: BoxPose, supersample: int, roi: Roi) -> tuple[np.ndarray, in
     return cv2.resize(fine, (bx1 - bx0, by1 - by0), interpolation=cv2.INTER_AREA), bx0, by0
 
 
-def _coverage_compiled(
-    jit: kernels.Kernels, pose: BoxPose, supersample: int, roi: Roi
-) -> tuple[np.ndarray, int, int]:
-    """``_coverage`` with the polygons compiled (``kernels.face_quads``): the same fill, the
-    polygons in a tenth of the time."""
-    p = pose
-    values = (float(p.pitch_deg), float(p.roll_deg), float(p.yaw_deg), float(p.distance_m),
-              float(p.u), float(p.v), float(p.focal_px))  # fmt: skip
-    return _coverage_of(jit, values, p.size, supersample, roi)
-
-
 def _coverage_of(
     jit: kernels.Kernels,
-    values: tuple[float, float, float, float, float, float, float],
+    values: kernels.PoseValues,
     size: tuple[int, int],
     supersample: int,
     roi: Roi,
 ) -> tuple[np.ndarray, int, int]:
-    """``_coverage_compiled`` of a pose given as its seven values (as ``BoxPose``'s fields) and
+    """``_coverage`` with the polygons compiled (``kernels.face_quads``; the same fill, the
+    polygons in a tenth of the time), of a pose given as its ``kernels.pose_values`` and
     image size: the fit's cost calls it without building the pose."""
     quads = np.empty((6, 4, 2), np.int32)
     window = np.empty(4, np.int64)

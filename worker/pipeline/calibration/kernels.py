@@ -25,15 +25,28 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from worker.pipeline.calibration.box import BoxPose
+
+PoseValues = tuple[float, float, float, float, float, float, float]
+
+
+def pose_values(pose: BoxPose) -> PoseValues:
+    """A pose as the kernels take it: pitch, roll, yaw (degrees), distance (m), u, v, focal
+    (px), in ``BoxPose``'s field order."""
+    return (float(pose.pitch_deg), float(pose.roll_deg), float(pose.yaw_deg),
+            float(pose.distance_m), float(pose.u), float(pose.v), float(pose.focal_px))  # fmt: skip
+
 
 log = logging.getLogger(__name__)
 
 
 def _pose_frame(
-    pose: tuple[float, float, float, float, float, float, float],
+    pose: PoseValues,
     size: tuple[int, int],
     box_height: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -63,7 +76,7 @@ _pose_frame_c = _pose_frame
 
 
 def _chamfer_samples(
-    pose: tuple[float, float, float, float, float, float, float],
+    pose: PoseValues,
     size: tuple[int, int],
     box_height: float,
     local: np.ndarray,
@@ -169,7 +182,7 @@ def _chamfer_samples(
 
 
 def _face_quads(
-    pose: tuple[float, float, float, float, float, float, float],
+    pose: PoseValues,
     size: tuple[int, int],
     roi: tuple[int, int, int, int],
     supersample: int,

@@ -198,18 +198,19 @@ class BoxGeometryPointMap:
         # box and the next row and column, for the forward differences): only a window around
         # it is cast, under half the box's (issue 11: calibration time).
         front = mask == FRONT
-        if front.any():
+        seen_front = bool(front.any())
+        if seen_front:
             rows, cols = np.flatnonzero(front.any(axis=1)), np.flatnonzero(front.any(axis=0))
             roi = (int(cols[0]), int(rows[0]), min(int(cols[-1]) + 2, w),
                    min(int(rows[-1]) + 2, h))  # fmt: skip
-            points, model_mask = raycast(fit.pose, roi)
         else:
             ys, xs = np.nonzero(mask > 0)
             pad = 4
             roi = _front_window(fit.pose, (max(int(xs.min()) - pad, 0), max(int(ys.min()) - pad, 0),
                                            min(int(xs.max()) + pad + 1, w),
                                            min(int(ys.max()) + pad + 1, h)))  # fmt: skip
-            points, model_mask = raycast(fit.pose, roi)
+        points, model_mask = raycast(fit.pose, roi)
+        if not seen_front:  # the model's front face where the mask has the box
             front = (model_mask == FRONT) & (mask > 0)
         # Whether the colour prior takes the table for the box on this frame (the mask is then
         # the learned one; it can be elsewhere too, where the two disagree: wood.prefer_learned).
