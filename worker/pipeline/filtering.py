@@ -244,9 +244,7 @@ def still_frames(
     moved = np.linalg.norm(drift, axis=-1).max(axis=-1)  # px
     size = np.median(np.lib.stride_tricks.sliding_window_view(palm, window), axis=-1)
     half = window // 2
-    d2 = rel[2:] - 2 * rel[1:-1] + rel[:-2]
-    d2 = d2[np.isfinite(d2)]
-    jitter = 1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / np.sqrt(6) if d2.size else 0.0
+    jitter = slow_mod.jitter_px(rel)
     noise_drift = 4.0 * jitter * np.sqrt(2.0 / third) * np.sqrt(2.0)  # the norm of 2 axes
     noise_sd = 4.0 * jitter * np.sqrt(2.0)
     calm = (sd <= np.maximum(tol * size, noise_sd)) & (

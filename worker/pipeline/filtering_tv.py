@@ -66,12 +66,9 @@ def tv_denoise(y: np.ndarray, lam: np.ndarray | float, iterations: int = 200) ->
 def chain_angles(pts: np.ndarray) -> np.ndarray:
     """(T, K-2) degrees: the unsigned angle between consecutive segments of chains ``pts``
     (T, K, 3) (``kinematics.finger_angles``' definition; NaN where a segment is ~0 or NaN)."""
-    u, v = pts[:, 1:-1] - pts[:, :-2], pts[:, 2:] - pts[:, 1:-1]
-    cross = np.linalg.norm(np.cross(u, v), axis=-1)
-    dot = np.einsum("tki,tki->tk", u, v)
-    ok = (np.linalg.norm(u, axis=-1) > 1e-9) & (np.linalg.norm(v, axis=-1) > 1e-9)
-    with np.errstate(invalid="ignore"):
-        return np.where(ok, np.degrees(np.arctan2(cross, dot)), np.nan)
+    from worker.pipeline.kinematics import angle_between  # kinematics imports filtering
+
+    return angle_between(pts[:, 1:-1] - pts[:, :-2], pts[:, 2:] - pts[:, 1:-1])
 
 
 def bend_to(pts: np.ndarray, target: np.ndarray) -> np.ndarray:
