@@ -92,9 +92,10 @@
       say("capture-error", "The camera could not be started: " + (e && e.message ? e.message : e));
       return;
     }
-    preview.srcObject = stream;
     startBtn.disabled = true;
-    recordBtn.disabled = false;
+    // Record is offered once the preview shows the camera, not before its first frame.
+    preview.addEventListener("loadedmetadata", () => { recordBtn.disabled = false; }, { once: true });
+    preview.srcObject = stream;
     say("capture-orientation", orientationName());
   });
 
@@ -106,13 +107,19 @@
 
   recordBtn.addEventListener("click", function () {
     const type = pickType();
-    recorder = type ? new MediaRecorder(stream, { mimeType: type }) : new MediaRecorder(stream);
     chunks = []; samples = []; first = null; moved = false;
-    recorder.ondataavailable = (e) => { if (e.data && e.data.size) chunks.push(e.data); };
-    recorder.onstop = upload;
-    t0 = performance.now();
-    recording = true;
-    recorder.start(1000);
+    try {
+      recorder = type ? new MediaRecorder(stream, { mimeType: type }) : new MediaRecorder(stream);
+      recorder.ondataavailable = (e) => { if (e.data && e.data.size) chunks.push(e.data); };
+      recorder.onstop = upload;
+      t0 = performance.now();
+      recording = true;
+      recorder.start(1000);
+    } catch (e) {
+      recording = false;
+      say("capture-error", "Recording could not start: " + (e && e.message ? e.message : e) + ". Reload the page and try again.");
+      return;
+    }
     recordBtn.disabled = true;
     stopBtn.disabled = false;
     say("capture-status", "Recording…");

@@ -154,6 +154,11 @@ def _record(
     page.click("#capture-start")
     page.wait_for_selector("#capture-record:not([disabled])", timeout=20_000)
     page.click("#capture-record")
+    try:
+        page.wait_for_selector("#capture-stop:not([disabled])", timeout=10_000)
+    except Exception as e:
+        error = page.inner_text("#capture-error")
+        raise AssertionError(f"recording did not start: {error!r}") from e
     for k in range(30):  # the phone's sensor keeps reporting (tiny noise, as real ones do)
         jitter = {"x": g[0] + 0.001 * (k % 3), "y": g[1], "z": g[2]}
         cdp.send(
