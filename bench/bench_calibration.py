@@ -5,7 +5,8 @@ runs the calibration stage on it as a job does (``analyze_file.calibrate``: the 
 marker when the box is not trusted; sampled frames: at most 30, decoded through
 decode.iter_frames), plus what a borderline or low-confidence box estimate adds (the per-frame
 spread, the first ``automatic.RESTART_COUNT`` edge-fit restarts, or both; all four restarts, run
-before 2026-12-15, are timed for comparison), as if this one needed them,
+before 2026-12-15, are timed for comparison), as if this one needed them (a confident estimate
+runs the restarts inside the calibration stage, as a check: counted there),
 and times the pose backend on a sample of the same frames, scaled to the whole recording.
 
     .venv/bin/python bench/bench_calibration.py [--seconds 60] [--pose-frames 30] [--seed 5]
@@ -146,6 +147,8 @@ def main() -> None:
             + (f"  (fastest of {', '.join(f'{r:.2f}' for r in runs)})" if len(runs) > 1 else ""),
         ),
         ("  of which masks + fit s", f"{cal.details.get('seconds', float('nan')):.2f}"),
+        # a confident box estimate restarts its edge fit inside the calibration, as a check
+        ("  edge-fit restarts run by it", str(len(cal.details.get("restart_pitches_deg", [])))),
         ("box method s / pitch (edge-refined fit)", f"{box_s:.2f} / {box.pitch_deg:.2f}"),
         ("box method s / pitch (silhouette only)", f"{plain_s:.2f} / {plain.pitch_deg:.2f}"),
         (f"  of which the learned mask, {len(sampled)} frames s", f"{net_s:.2f}"),

@@ -38,7 +38,10 @@ several times, by several sessions; 100200-100279 once, with ``automatic.support
 100280-100359 once, with the spread measured by the job, on 2026-12-15; 100360-100439 once,
 with the edge-fit restarts (``restarts``), on 2026-12-15; 100440-100519 once, with two restarts
 for a borderline estimate, on 2026-12-15; 100520-100599 once, with two restarts for every
-estimate (``automatic.RESTART_COUNT``), on 2026-12-15; 100600 on are fresh);
+estimate (``automatic.RESTART_COUNT``), on 2026-12-15; 100600-100679 once, the rule unchanged,
+on 2026-12-15; 100680-100759 and 100760-100839 once each, with the two restarts checking the
+confident estimates too (``automatic.CONFIDENT_RESTART_MAX_DEG``), on 2026-12-15; 100840 on
+are fresh);
 ``--no-edges`` switches the box fit's edge refinement off (the silhouette fit alone, as before
 ``boxedges``).
 """
@@ -60,6 +63,7 @@ from worker.pipeline.calibration import CalibrationParams, calibrate_frames
 from worker.pipeline.calibration.automatic import (
     AUTO_TRUST_CONFIDENCE,
     BOX_MAX_SPREAD_DEG,
+    CONFIDENT_RESTART_MAX_DEG,
     box_trust,
     needs_spread,
 )
@@ -286,7 +290,8 @@ def shipped_table(rows: list[dict[str, Any]], title: str) -> None:
         print(f"{name:>8} {len(tr):>4}/{len(sel):<4} {len(tr) / max(len(sel), 1):>6.0%} "
               f"{np.median(e):>7.2f} {np.percentile(e, 95):>6.2f} {e.max():>6.2f} "
               f"{m.mean():>6.3f} {up:>9}")  # fmt: skip
-    rest = [r for r in rows if r.get("restart_spread") is not None]
+    restarted = [r for r in rows if r.get("restart_spread") is not None]
+    rest = [r for r in restarted if r["confidence"] < AUTO_TRUST_CONFIDENCE]
     if rest:
         ok = [r for r in rest if r["trusted"] and r["confidence"] < AUTO_TRUST_CONFIDENCE]
         e = np.array([r["err"] for r in ok] or [np.nan])
@@ -294,6 +299,14 @@ def shipped_table(rows: list[dict[str, Any]], title: str) -> None:
             f"  low-confidence scenes whose edge fit was restarted: {len(rest)}; trusted on it "
             f"(or the spread) {len(ok)}, |e| median {np.median(e):.2f}°, max {e.max():.2f}°"
         )
+    sure = [r for r in restarted if r["confidence"] >= AUTO_TRUST_CONFIDENCE]
+    if sure:
+        out = [r for r in sure if not r["trusted"]]
+        e = np.array([r["err"] for r in out] or [np.nan])
+        print(f"  confident scenes restarted: {len(sure)}; refused on it (restarts over "
+              f"{CONFIDENT_RESTART_MAX_DEG}°) {len(out)}, |e| of those median "
+              f"{np.median(e):.2f}°, max {e.max():.2f}°, over {WRONG_DEG:.0f}°: "
+              f"{int((e > WRONG_DEG).sum())}")  # fmt: skip
     bord = [r for r in rows if "spread" in r]
     if bord:
         secs = np.array([r["spread_s"] for r in bord])

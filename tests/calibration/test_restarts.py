@@ -1,8 +1,10 @@
-"""Edge-fit restarts decide low-confidence box estimates (``restarts``, ``automatic.box_trust``).
+"""Edge-fit restarts decide low-confidence box estimates and check confident ones (``restarts``,
+``automatic.box_trust``).
 
 The rule's cases, and rendered tuning scenes (synthetic, ``scenes.WIDE`` seeds 52 and 2, 6
 frames): a right fit below the confidence threshold whose restarts agree (trusted), and one
-5.7° off whose restarts settle elsewhere (not trusted).
+5.7° off whose restarts settle elsewhere (not trusted); and confident ones (seeds 67 and 424):
+a right one whose restarts agree (trusted) and one 3.3° off whose restarts do not (refused).
 """
 
 from __future__ import annotations
@@ -12,12 +14,14 @@ import pytest
 from worker.pipeline.calibration import calibrate_frames
 from worker.pipeline.calibration.automatic import (
     AUTO_TRUST_CONFIDENCE,
+    CONFIDENT_RESTART_MAX_DEG,
     RESTART_COUNT,
     RESTART_MAX_DEG,
     RESTART_MAX_SHIFT_DEG,
     RESTART_MIN_CONFIDENCE,
     box_trust,
     needs_restarts,
+    restart_limit,
 )
 from worker.pipeline.calibration.box import BoxPose
 from worker.pipeline.calibration.restarts import (
@@ -55,7 +59,7 @@ def test_rule_cases() -> None:
     pinned, loose = RESTART_MAX_DEG - 0.5, RESTART_MAX_DEG + 0.5
     far = RESTART_MAX_SHIFT_DEG + 0.5
     assert needs_restarts(0.2, 1.0) and needs_restarts(RESTART_MIN_CONFIDENCE, -1.0)
-    assert not needs_restarts(0.6, 1.0)  # confident: trusted without them
+    assert needs_restarts(0.6, 1.0) and needs_restarts(0.6, -far)  # confident: checked by them
     assert not needs_restarts(RESTART_MIN_CONFIDENCE / 2, 0.0)  # the edges say next to nothing
     assert not needs_restarts(0.2, -far)  # the edges dragged the pitch away from the silhouette
     assert box_trust(0.2, 6, 6, 30.0, 2.0, None, pinned) == []
@@ -67,6 +71,19 @@ def test_rule_cases() -> None:
     assert box_trust(0.0, 6, 6, 30.0, 2.0, None, pinned) != []
     assert box_trust(0.2, 2, 6, 30.0, 2.0, None, pinned) != []  # seen in too few frames
     assert box_trust(0.2, 6, 6, 30.0, 14.0, None, pinned) != []  # implausible roll
+
+
+def test_confident_rule_cases() -> None:
+    """A confident estimate stays trusted unless its restarts settle too far away."""
+    sure = AUTO_TRUST_CONFIDENCE + 0.1
+    near, far = CONFIDENT_RESTART_MAX_DEG - 0.5, CONFIDENT_RESTART_MAX_DEG + 0.5
+    assert restart_limit(sure) == CONFIDENT_RESTART_MAX_DEG
+    assert restart_limit(0.2) == RESTART_MAX_DEG
+    assert box_trust(sure, 6, 6, 30.0, 2.0) == []  # not measured: its confidence decides
+    assert box_trust(sure, 6, 6, 30.0, 2.0, None, near) == []
+    assert box_trust(sure, 6, 6, 30.0, 2.0, None, near, RESTART_MAX_SHIFT_DEG + 1.0) == []
+    refused = box_trust(sure, 6, 6, 30.0, 2.0, None, far)
+    assert len(refused) == 1 and f"settles up to {far:.1f}° away" in refused[0]
 
 
 def test_two_restarts_from_the_silhouette_start() -> None:
@@ -97,3 +114,19 @@ def test_low_confidence_fit_is_decided_by_its_restarts(seed: int, trusted: bool)
         assert error < 1.0 and f"restarted {count} times, agrees within" in d["reason"]
     else:
         assert error > 3.0 and d["reason"].startswith("Not applied")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("seed", "trusted"), [(67, True), (424, False)])
+def test_confident_fit_is_checked_by_its_restarts(seed: int, trusted: bool) -> None:
+    """Seed 67 (colour mask, confidence 1.0): 0.04° off, its two restarts within 0.1°. Seed 424
+    (colour mask, 45°, confidence 1.0): 3.3° off, its first restart 2.7° away."""
+    scene = render_scene(seed, WIDE, n_frames=6)
+    cal = calibrate_frames(list(enumerate(scene.frames)), "auto")
+    d = cal.details
+    assert cal.pitch_deg is not None and cal.confidence >= AUTO_TRUST_CONFIDENCE
+    assert len(d["restart_pitches_deg"]) == (RESTART_COUNT if trusted else 1)
+    assert cal.trusted is trusted
+    assert (d["restart_spread_deg"] <= CONFIDENT_RESTART_MAX_DEG) is trusted
+    error = abs(cal.pitch_deg - scene.camera.pitch_deg)
+    assert error < 0.5 if trusted else error > 3.0

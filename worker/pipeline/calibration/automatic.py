@@ -15,7 +15,8 @@ result in [0, 1] and says whether it is ``trusted``:
   ``BOX_MAX_SPREAD_DEG``, when the caller measured it); a lower one is enough when the edge fit
   restarted from poses a few degrees off comes back to the same pitch (``restarts``, within
   ``RESTART_MAX_DEG``: the edges pin the pose down) and moved it little from the silhouette's
-  (the first ``RESTART_COUNT`` restarts);
+  (the first ``RESTART_COUNT`` restarts); a confident one is refused when those restarts settle
+  further than ``CONFIDENT_RESTART_MAX_DEG`` away;
 - marker: found in at least ``MIN_KEPT_FRAMES`` frames and half of those searched, its per-frame
   pitch steady (spread <= ``MARKER_MAX_SPREAD_DEG``), an unambiguous pose, and a plausible camera.
 
@@ -118,7 +119,7 @@ RESTART_MIN_CONFIDENCE = 0.05
 # 29-36 ms/frame), the worst case (spread, then two restarts) took 1.95-1.98 s instead of
 # 3.67-3.93 s: 4.1-4.5 % of pose time instead of 9.5-9.8 %; two restarts 0.36-0.45 s.
 RESTART_COUNT = 2
-# Confident estimates get no restarts: on 758 tuning scenes (``bench_calibration_trust.py
+# Confident estimates got no restarts at first: on 758 tuning scenes (``bench_calibration_trust.py
 # --confident``) refusing a restart spread over RESTART_MAX_DEG there removed every fit over 4°
 # but cost 50 right ones (coverage 74 -> 67 %) and ~0.9 s per recording; no cut of fit IoU,
 # edge support or per-frame spread did better (2026-12-15). Re-measured once the restarts were
@@ -127,6 +128,19 @@ RESTART_COUNT = 2
 # 44 right ones (1.5°: the 4.9° one only, 27 right ones lost); replacing the estimate by the
 # restarts' median where they agree (within 0.3-1.0°) but sit 0.5-1.0° away removes neither
 # (the 5.5° one's restarts sit within 1.1° of it, on its wrong side) and can add a 7.2° error.
+# Confident estimates now run the same two restarts (early stop included) as a check: one whose
+# restarts settle more than CONFIDENT_RESTART_MAX_DEG away is refused. Held-out blocks kept
+# letting in one fit trusted on confidence alone over 4° off (100360: 5.5°, 100520: 4.9°, 100600:
+# 4.7°). Re-measured on tuning seeds 0-799 (6 frames, all four restarts of the 494 trusted on
+# confidence, ``--confident --restart-all``; no held-out seed; none over 4° there now): 1.0° (the
+# low-confidence path's limit) refuses 4 of the 6 over 3° and 10 of the 23 over 2°, and 43 right
+# ones (586 -> 539 of 800 trusted, p95 2.05 -> 1.94°); 1.5°: 2 of 6, 7 of 23, 28 right. Not kept:
+# the refined fit ±4° instead (1.0°: 3 of 6, 6 of 23, 22 right), chosen on six fits; the
+# restarts' median as the estimate where they agree (median |e| 0.58 -> 0.57°, the same max).
+# Fresh held-out blocks, rule frozen, once each: 100680-100759 57 -> 51 of 80 trusted, max 4.8 ->
+# 4.0°; 100760-100839 64 -> 58, max 5.4 -> 2.6°: the fit over 4° refused in both, with 5 and 4
+# right ones (coverage 64 % and 72 %, under the issue's 75 %: trust before coverage).
+CONFIDENT_RESTART_MAX_DEG = 1.0
 
 # The range a BBT camera uses: level to steeply down, nearly level side to side. A few degrees
 # of slack keep an accurate estimate at the edge of the range from being refused.
@@ -167,16 +181,26 @@ def needs_spread(confidence: float) -> bool:
 
 
 def needs_restarts(confidence: float, silhouette_shift_deg: float) -> bool:
-    """Whether the edge-fit restarts (``restarts``) could decide a box estimate.
+    """Whether the edge-fit restarts (``restarts``) decide a box estimate.
 
     Args:
         confidence: ``box_confidence``; one in [``RESTART_MIN_CONFIDENCE``,
-            ``AUTO_TRUST_CONFIDENCE``) needs them.
+            ``AUTO_TRUST_CONFIDENCE``) needs them to be trusted, a confident one (at least
+            ``AUTO_TRUST_CONFIDENCE``) to stay trusted (``CONFIDENT_RESTART_MAX_DEG``).
         silhouette_shift_deg: how far the edge refinement moved the pitch from the
-            silhouette fit's (degrees).
+            silhouette fit's (degrees); limits only the low-confidence ones.
     """
-    return (RESTART_MIN_CONFIDENCE <= confidence < AUTO_TRUST_CONFIDENCE
+    if confidence >= AUTO_TRUST_CONFIDENCE:
+        return True
+    return (confidence >= RESTART_MIN_CONFIDENCE
             and abs(silhouette_shift_deg) <= RESTART_MAX_SHIFT_DEG)  # fmt: skip
+
+
+def restart_limit(confidence: float) -> float:
+    """How far (degrees) the restarts of a box estimate of this confidence may settle from it
+    and it still be trusted: ``RESTART_MAX_DEG`` below ``AUTO_TRUST_CONFIDENCE``,
+    ``CONFIDENT_RESTART_MAX_DEG`` at or above it."""
+    return CONFIDENT_RESTART_MAX_DEG if confidence >= AUTO_TRUST_CONFIDENCE else RESTART_MAX_DEG
 
 
 def box_trust(
@@ -194,7 +218,7 @@ def box_trust(
             for borderline confidences (``needs_spread``); None = not measured.
         restart_spread_deg: how far the edge-fit restarts settled from the estimate
             (``restarts.restart_spread``, degrees), measured where ``needs_restarts``; None =
-            not measured.
+            not measured (a confident estimate is then trusted on its confidence).
         silhouette_shift_deg: the edge-refined pitch minus the silhouette fit's, degrees.
     """
     problems = []
@@ -203,7 +227,13 @@ def box_trust(
     steady = (frame_spread_deg is not None and needs_spread(confidence)
               and frame_spread_deg <= BOX_MAX_SPREAD_DEG)  # fmt: skip
     restarted = restart_spread_deg is not None and needs_restarts(confidence, silhouette_shift_deg)
-    pinned = restarted and restart_spread_deg is not None and restart_spread_deg <= RESTART_MAX_DEG
+    pinned = (restarted and restart_spread_deg is not None
+              and restart_spread_deg <= restart_limit(confidence))  # fmt: skip
+    if confidence >= AUTO_TRUST_CONFIDENCE and restarted and not pinned:
+        problems.append(
+            f"the edge fit, restarted from a few degrees off, settles up to "
+            f"{restart_spread_deg:.1f}° away ({CONFIDENT_RESTART_MAX_DEG:.1f}° allowed)"
+        )
     if confidence < AUTO_TRUST_CONFIDENCE and not (steady or pinned):
         problems.append(
             f"the fitted box does not match what was found well enough (confidence "

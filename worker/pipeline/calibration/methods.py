@@ -24,6 +24,7 @@ import numpy as np
 
 from worker.pipeline import video
 from worker.pipeline.calibration.automatic import (
+    AUTO_TRUST_CONFIDENCE,
     BOX_MAX_SPREAD_DEG,
     TOLERANCE_FULL_DEG,
     box_confidence,
@@ -160,7 +161,8 @@ def auto_calibration(frames: Frames, params: CalibrationParams) -> Calibration:
     frame_spread = None if spread is None else spread[0]
     problems = box_trust(confidence, int(con.kept.sum()), len(frames), pitch, roll, frame_spread)
     restarts = None
-    if problems and others_ok:
+    # the restarts may rescue a low confidence or refuse a confident estimate (``restarts``)
+    if others_ok and (problems or confidence >= AUTO_TRUST_CONFIDENCE):
         restarts = edge_restarts(source, still, full_mask > 0, weight, pm.details, (w, h),
                                   confidence)  # fmt: skip
     if restarts is not None:

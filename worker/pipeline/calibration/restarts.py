@@ -7,8 +7,9 @@ off (``RESTART_OFFSETS_DEG``, around the silhouette fit it started from and arou
 where every restart comes back to the same pitch, the fit sits in the one basin the edges allow;
 where they settle elsewhere, the pitch was chance. Measured on the rendered tuning scenes
 (``bench/bench_calibration_trust.py``, which can run all four), each costs an edge refinement,
-so it runs only for estimates that fail on confidence alone (``automatic.needs_restarts``), and
-only the first two (``automatic.RESTART_COUNT``: the silhouette start ±6° tell as much).
+so it runs only for estimates that fail on confidence alone and, as a check, for confident ones
+(``automatic.needs_restarts``), and only the first two (``automatic.RESTART_COUNT``: the
+silhouette start ±6° tell as much).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from worker.pipeline.calibration.automatic import RESTART_COUNT, RESTART_MAX_DEG, needs_restarts
+from worker.pipeline.calibration.automatic import RESTART_COUNT, needs_restarts, restart_limit
 from worker.pipeline.calibration.box import BoxPose
 from worker.pipeline.calibration.boxedges import EdgeFitParams, edge_costs, refine_with_edges
 from worker.pipeline.calibration.boxfit import BoxFitParams
@@ -98,10 +99,11 @@ def edge_restarts(
     confidence: float,
 ) -> tuple[float, list[float]] | None:
     """(spread degrees, pitches) of the edge fit restarted from poses a few degrees off
-    (``restart_pitches``), for an estimate that fails on confidence alone and that the
-    restarts could decide (``automatic.needs_restarts``), as the box method runs them; None
-    otherwise, or when the point-map ``source`` fits no edges (it costs one edge refinement
-    per restart, ``automatic.RESTART_COUNT`` at most)."""
+    (``restart_pitches``), for an estimate the restarts decide (``automatic.needs_restarts``:
+    a low-confidence one they may rescue, a confident one they may refuse), as the box method
+    runs them, stopping past ``automatic.restart_limit``; None otherwise, or when the
+    point-map ``source`` fits no edges (it costs one edge refinement per restart,
+    ``automatic.RESTART_COUNT`` at most)."""
     edges = getattr(source, "edges", None)
     if edges is None or "silhouette_pose" not in details:
         return None
@@ -109,5 +111,5 @@ def edge_restarts(
         return None
     start, refined = pose_of(details["silhouette_pose"], size), pose_of(details["box_pose"], size)
     pitches = restart_pitches(still, box_mask, start, refined, edges, source.params, weight,
-                              RESTART_MAX_DEG, RESTART_COUNT)  # fmt: skip
+                              restart_limit(confidence), RESTART_COUNT)  # fmt: skip
     return restart_spread(refined.pitch_deg, pitches), pitches
