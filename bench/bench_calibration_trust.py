@@ -40,8 +40,9 @@ with the edge-fit restarts (``restarts``), on 2026-12-15; 100440-100519 once, wi
 for a borderline estimate, on 2026-12-15; 100520-100599 once, with two restarts for every
 estimate (``automatic.RESTART_COUNT``), on 2026-12-15; 100600-100679 once, the rule unchanged,
 on 2026-12-15; 100680-100759 and 100760-100839 once each, with the two restarts checking the
-confident estimates too (``automatic.CONFIDENT_RESTART_MAX_DEG``), on 2026-12-15; 100840 on
-are fresh);
+confident estimates too (``automatic.CONFIDENT_RESTART_MAX_DEG``), on 2026-12-15; 100840-100919
+once, skipping restarts that start far from the estimate (``restarts.RESTART_MAX_START_DEG``),
+on 2026-12-15; 100920 on are fresh);
 ``--no-edges`` switches the box fit's edge refinement off (the silhouette fit alone, as before
 ``boxedges``).
 """

@@ -4,10 +4,13 @@
 The rule's cases, and rendered tuning scenes (synthetic, ``scenes.WIDE`` seeds 52 and 2, 6
 frames): a right fit below the confidence threshold whose restarts agree (trusted), and one
 5.7° off whose restarts settle elsewhere (not trusted); and confident ones (seeds 67 and 424):
-a right one whose restarts agree (trusted) and one 3.3° off whose restarts do not (refused).
+a right one whose restarts agree (trusted) and one 3.3° off whose restarts do not (refused);
+and a right confident one (seed 22) whose far restart is skipped (trusted).
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import pytest
 
@@ -25,7 +28,9 @@ from worker.pipeline.calibration.automatic import (
 )
 from worker.pipeline.calibration.box import BoxPose
 from worker.pipeline.calibration.restarts import (
+    RESTART_MAX_START_DEG,
     RESTART_OFFSETS_DEG,
+    near_starts,
     pose_of,
     restart_poses,
     restart_spread,
@@ -43,6 +48,21 @@ def test_restart_poses_move_only_the_pitch() -> None:
         assert pose.pitch_deg == pytest.approx(base.pitch_deg + offset)
         assert (pose.roll_deg, pose.yaw_deg, pose.u, pose.focal_px) == (
             base.roll_deg, base.yaw_deg, base.u, base.focal_px)  # fmt: skip
+
+
+def test_far_restarts_are_skipped() -> None:
+    """Edges that moved the pitch 5° from the silhouette's: its +6° start lies 1° from the
+    estimate, its -6° start 11° away (skipped); a low-confidence estimate's (moved at most
+    ``RESTART_MAX_SHIFT_DEG``) all lie within ``RESTART_MAX_START_DEG``."""
+    start = BoxPose(30.0, 1.0, 10.0, 0.8, 320.0, 200.0, 500.0, (640, 360))
+    moved = replace(start, pitch_deg=35.0)
+    kept = near_starts(restart_poses(start, moved)[:RESTART_COUNT], 35.0, RESTART_MAX_START_DEG)
+    assert [p.pitch_deg for p in kept] == [36.0]
+    assert len(near_starts(restart_poses(start, moved), 35.0, RESTART_MAX_START_DEG)) == 3
+    for shift in (-RESTART_MAX_SHIFT_DEG, RESTART_MAX_SHIFT_DEG):
+        low = replace(start, pitch_deg=30.0 + shift)
+        poses = restart_poses(start, low)[:RESTART_COUNT]
+        assert near_starts(poses, low.pitch_deg, RESTART_MAX_START_DEG) == poses
 
 
 def test_pose_of_reads_the_details_list() -> None:
@@ -117,15 +137,18 @@ def test_low_confidence_fit_is_decided_by_its_restarts(seed: int, trusted: bool)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("seed", "trusted"), [(67, True), (424, False)])
-def test_confident_fit_is_checked_by_its_restarts(seed: int, trusted: bool) -> None:
+@pytest.mark.parametrize(("seed", "trusted", "count"), [(67, True, 2), (424, False, 1),
+                                                        (22, True, 1)])  # fmt: skip
+def test_confident_fit_is_checked_by_its_restarts(seed: int, trusted: bool, count: int) -> None:
     """Seed 67 (colour mask, confidence 1.0): 0.04° off, its two restarts within 0.1°. Seed 424
-    (colour mask, 45°, confidence 1.0): 3.3° off, its first restart 2.7° away."""
+    (colour mask, 45°, confidence 1.0): 3.3° off, its first restart (7.9° out) 2.7° away. Seed
+    22 (confidence 0.75): 0.1° off, the edges moved the pitch 5.4° from the silhouette's: its
+    first restart would start 11.4° out (and settle 4.7° away): skipped, the second within 0.2°."""
     scene = render_scene(seed, WIDE, n_frames=6)
     cal = calibrate_frames(list(enumerate(scene.frames)), "auto")
     d = cal.details
     assert cal.pitch_deg is not None and cal.confidence >= AUTO_TRUST_CONFIDENCE
-    assert len(d["restart_pitches_deg"]) == (RESTART_COUNT if trusted else 1)
+    assert len(d["restart_pitches_deg"]) == count
     assert cal.trusted is trusted
     assert (d["restart_spread_deg"] <= CONFIDENT_RESTART_MAX_DEG) is trusted
     error = abs(cal.pitch_deg - scene.camera.pitch_deg)

@@ -139,7 +139,8 @@ RESTART_COUNT = 2
 # restarts' median as the estimate where they agree (median |e| 0.58 -> 0.57°, the same max).
 # Fresh held-out blocks, rule frozen, once each: 100680-100759 57 -> 51 of 80 trusted, max 4.8 ->
 # 4.0°; 100760-100839 64 -> 58, max 5.4 -> 2.6°: the fit over 4° refused in both, with 5 and 4
-# right ones (coverage 64 % and 72 %, under the issue's 75 %: trust before coverage).
+# right ones (coverage 64 % and 72 %, under the issue's 75 %: trust before coverage). A restart
+# that would start far from the estimate is skipped (``restarts.RESTART_MAX_START_DEG``).
 CONFIDENT_RESTART_MAX_DEG = 1.0
 
 # The range a BBT camera uses: level to steeply down, nearly level side to side. A few degrees
