@@ -45,6 +45,15 @@ once, skipping restarts that start far from the estimate (``restarts.RESTART_MAX
 on 2026-12-15; 100920 on are fresh);
 ``--no-edges`` switches the box fit's edge refinement off (the silhouette fit alone, as before
 ``boxedges``).
+
+Rules re-scored on tuning seeds 0-799 and not kept (2026-12-15; rows of the 164 low-confidence
+scenes left untrusted, ``--seeds ... --spread-all --restart-all``, and of the 31 confident ones
+the check refuses, ``--confident --spread-all``; no held-out seed; 557 of 800 trusted before):
+``RESTART_MAX_SHIFT_DEG`` 4° lets in a 6.5° fit (one restart run, 0.12° away), 8° 21 right and 5
+over 3°; ``RESTART_MIN_CONFIDENCE`` 0 (restarts within 0.3°) 7 right and a 24.5° fit; the spread
+below ``SPREAD_BAND`` (<= 1.5°) a 5.1° fit. Cleanest: spread <= 2.0° and restarts <= 1.0° at any
+confidence, and a refused confident one kept at spread <= 1.5°: +13 (71.2 %), none over 2°, but a
+4.0° and a 3.1° fit only 0.2° past those limits; too few to spend a held-out block on.
 """
 
 from __future__ import annotations
