@@ -72,7 +72,11 @@ def main() -> None:
     seq_params = analysis.AnalysisParams(workers=1, backend_options=(("concurrent", False),))
     analysis.get_estimator("mediapipe", seq_params.backend_options)
     sequential = timed(lambda: analysis.analyze(clip, "right", seq_params))
+    est = analysis.get_estimator("mediapipe")
+    calls = getattr(est, "redetect_calls", lambda: 0)
+    before_calls = calls()
     overlapped = timed(lambda: analysis.analyze(clip, "right"))
+    redetect_calls = calls() - before_calls
     # Issue 10 off: no people detection or patient view, the previous hand search.
     old_hands = (("follow_hand", False), ("max_num_hands", 1), ("reacquire", False),
                  ("widen_lost", 1.0))  # fmt: skip
@@ -95,6 +99,8 @@ def main() -> None:
     print(f"{'stage':<44}{'seconds':>9}{'× decode':>10}{'s per s video':>15}")
     for name, secs in rows:
         print(f"{name:<44}{secs:>9.2f}{secs / decode_s:>10.2f}{secs / dur:>15.3f}")
+    print(f"\nextra Hands calls of the re-detection after an off-forearm refusal (issue 10): "
+          f"{redetect_calls}; load average {os.getloadavg()[0]:.2f}")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -4,14 +4,16 @@ occlusion, before/after, on the tuned clips and on held-out clips no tuning saw.
 Clips are built from ../shared/media (see tests/pipeline/people_clips.py); the known answers are
 the patient analysed alone, pasted the same way. Prints tables; asserts nothing.
 
-    .venv/bin/python bench/bench_people.py [--occlusion] [--held-out] [--h3] [--h4] [--cache DIR]
+    .venv/bin/python bench/bench_people.py [--occlusion] [--held-out] [--h3] [--h4] [--h5]
+        [--cache DIR]
 
 ``--occlusion``: only the occlusion table; ``--held-out``: also the set H2 (see
 ``held_out_rows``; looked at 3 times on 2026-12-15: no longer held out); ``--h3``: the set H3
 (``h3_rows``, defined before the hand-ROI work of 2026-12-15 and looked at once after it, to
 judge that work, which was then not landed; tuned on since); ``--h4``: the set H4 (``h4_rows``,
 defined before the depth-check / arm-visibility / forearm-check work, looked at at its end:
-see there). ``--cache DIR``: keep the clean and "before"
+see there); ``--h5``: the set H5 (``h5_rows``, defined before the re-detection's look cap was
+chosen, looked at at its end). ``--cache DIR``: keep the clean and "before"
 analyses of each clip (keyed by the clip's bytes and the parameters) in DIR, so a tuning loop
 re-runs only "after"; a cached clean analysis also pins where the occluders are pasted. The
 key holds the settings, not the code: empty DIR when code other than what is being tuned
@@ -237,7 +239,7 @@ def composites() -> None:
         print(f"{r[0]:<14}{r[1]:>14}{r[2]:>11}{r[3]:>7}{r[4]:>14}{r[5]:>11}{r[6]:>7}   {r[7]}")
 
 
-def occlusion(held_out: bool, h3: bool = False, h4: bool = False) -> None:
+def occlusion(held_out: bool, h3: bool = False, h4: bool = False, h5: bool = False) -> None:
     tmp = Path(tempfile.mkdtemp(prefix="bbt-people-"))
     print("\nOcclusion: tracked = hand measured and arm seen; valid = after kinematics (all")
     print("frames); seen = valid after on the frames the clean clip measures where the occluder")
@@ -265,6 +267,8 @@ def occlusion(held_out: bool, h3: bool = False, h4: bool = False) -> None:
         print_rows(h3_rows(tmp))
     if h4:
         print_rows(h4_rows(tmp))
+    if h5:
+        print_rows(h5_rows(tmp))
 
 
 def held_out_rows(tmp: Path) -> list[list[str]]:
@@ -334,6 +338,32 @@ def h4_rows(tmp: Path) -> list[list[str]]:
                                  True)  # fmt: skip
 
 
+def h5_rows(tmp: Path) -> list[list[str]]:
+    """H5, defined on 2026-12-15 at 22:01 UTC, before the look cap of the re-detection after an
+    off-forearm refusal was chosen (``redetect.Redetector``), to be looked at once at its end
+    (chosen before looking; no run of it before then): the thumbs clip 1.5-7.5 s, 1120x630,
+    16 fps, the right hand unmirrored; the seated clip upscaled 2.2x (572x524), 10 fps, the
+    right hand. On each, occluders moved from the standard ones: a grey bar 0.15 palm nearer
+    the fingertips and 0.9x as wide, a blue block 0.1 palm nearer the wrist and 1.15x larger,
+    a small red block (0.8x). The frames overlap windows tuned on at other sizes and rates.
+
+    Looked at once (2026-12-15, 22:27 UTC), re-detection off then on (cap 16), in two processes
+    on the same cached clean clips: valid on the "seen" frames, seated rows the same (bar high
+    0.91, block blue 0.85, block small 0.73); thumbs bar high 0.54 -> 0.54, block blue 0.68 ->
+    0.69, block small 0.42 -> 0.57. Of the 33 re-detected hands counted valid, 4 lay 0.80-1.06
+    palm lengths from the clean clip's hand (over the 0.8 of "elsewhere"; all others 0.02-0.75)."""
+    extra = (("bar high", "bar", (90, 90, 95), 0.15, 1.0, 0.9),
+             ("block blue", "block", (40, 70, 190), -0.1, 1.15, 1.15),
+             ("block small", "block", (200, 40, 40), 0.0, 0.8, 0.8))  # fmt: skip
+    seated = pc.read_frames(MEDIA / "seated_reach_grasp_cube_aruco.mp4", 10.0, 5.5)
+    seated = [cv2.resize(f, (572, 524), interpolation=cv2.INTER_CUBIC) for f in seated]
+    thumbs = pc.read_frames(MEDIA / "upper_body_thumbs_up_720p.mp4", 16.0, 6.0, 1.5)
+    thumbs = [cv2.resize(f, (1120, 630), interpolation=cv2.INTER_AREA) for f in thumbs]
+    rows = occlusion_rows("H5 seated 2.2x", seated, 10.0, tmp, "right", extra, True)
+    return rows + occlusion_rows("H5 thumbs 1120x630 16fps", thumbs, 16.0, tmp, "right", extra,
+                                 True)  # fmt: skip
+
+
 def main() -> None:
     if not MEDIA.is_dir():
         sys.exit(f"media folder not found at {MEDIA}")
@@ -345,7 +375,7 @@ def main() -> None:
     args = set(argv)
     if "--occlusion" not in args:
         composites()
-    occlusion("--held-out" in args, "--h3" in args, "--h4" in args)
+    occlusion("--held-out" in args, "--h3" in args, "--h4" in args, "--h5" in args)
 
 
 if __name__ == "__main__":

@@ -2,11 +2,26 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from worker.pipeline.pose.base import BODY_INDEX
-from worker.pipeline.pose.forearm import OFF_FOREARM, arm_seen_by_hand, off_forearm
-from worker.pipeline.pose.selection import PatientTrack, SelectionParams, pick_tested_hand
+from worker.pipeline.pose.forearm import (
+    OFF_FOREARM,
+    arm_seen_by_hand,
+    continues_forearm,
+    forearm_place,
+    off_forearm,
+    within_reach,
+)
+from worker.pipeline.pose.redetect import Redetector
+from worker.pipeline.pose.selection import (
+    PatientTrack,
+    SelectionParams,
+    pick_tested_hand,
+    reacquire_box,
+)
 
 
 def body_at(cx: float, cy: float = 400.0, width: float = 200.0) -> np.ndarray:
@@ -196,3 +211,104 @@ def test_the_hand_found_on_the_forearm_vouches_for_a_half_seen_arm() -> None:
     assert arm_seen_by_hand(lost, body, hand, 0.95, "right", 200.0)[ei] == 0.2
     off = SelectionParams(arm_from_hand=False)
     assert (arm_seen_by_hand(vis, body, hand, 0.95, "right", 200.0, off) == vis).all()
+
+
+def test_a_hand_redetected_is_taken_only_where_it_continues_the_forearm() -> None:
+    """After an off-forearm refusal (issue 10): a hand placed on the forearm line, pointing on,
+    its palm as long as the recent one, is taken; placed behind, beside, pointing back, or a
+    palm of another size, it is refused with the reason."""
+    body = body_at(960)  # right forearm: elbow (820, 550) -> wrist (840, 680), 131.5 px
+    wrist, elbow = body[BODY_INDEX["right_wrist"]], body[BODY_INDEX["right_elbow"]]
+    fore = float(np.linalg.norm(wrist - elbow))
+    u = (wrist - elbow) / np.linalg.norm(wrist - elbow)
+    n = np.array([-u[1], u[0]])  # across the forearm
+    on = _hand_along(body, 0.5 * fore)  # a pose wrist lagging on a covered fist
+    palm = float(np.linalg.norm(on[9] - on[0]))  # 43.7 px
+    along, across, cos, length = forearm_place(on, body, "right")
+    assert np.isclose(along, 0.5) and np.isclose(across, 0.0) and np.isclose(cos, 1.0)
+    assert np.isclose(length, palm)
+    assert continues_forearm(on, body, "right", palm) == ""
+    assert continues_forearm(on, body, "right", 2.0 * palm) == ""  # a fist seen end-on
+    assert continues_forearm(_hand_along(body, -0.15 * fore), body, "right", palm) == ""
+    assert continues_forearm(on + 0.1 * fore * n, body, "right", palm) == ""
+    # Refused: slid down the forearm, far ahead, off its line, pointing back up the forearm,
+    # a palm far longer or shorter than the hand's (another hand), no palm length known.
+    why = continues_forearm(_hand_along(body, -0.4 * fore), body, "right", palm)
+    assert why == "wrist -0.40 forearm lengths along the forearm"
+    assert "along" in continues_forearm(_hand_along(body, 1.0 * fore), body, "right", palm)
+    assert "off the forearm" in continues_forearm(on + 0.25 * fore * n, body, "right", palm)
+    back = on.copy()
+    back[1:] = 2 * on[0] - on[1:]
+    assert "cosine -1.00" in continues_forearm(back, body, "right", palm)
+    assert "times its recent length" in continues_forearm(on, body, "right", 0.5 * palm)
+    assert "times its recent length" in continues_forearm(on, body, "right", 5.0 * palm)
+    assert continues_forearm(on, body, "right", None) == "no recent palm length"
+    body[BODY_INDEX["right_elbow"]] = np.nan
+    assert continues_forearm(on, body, "right", palm) == "forearm not placed"
+
+
+def test_a_hand_redetected_must_be_within_reach_of_the_last_hand() -> None:
+    """Composites A/B: the pose wrist jumped onto a neighbour's hand 0.7 shoulder widths from
+    the patient's hand of the frame before; re-detected there, it is out of reach."""
+    last = np.array([500.0, 500.0])
+    assert within_reach(last + np.array([60.0, 0.0]), last, 1, 200.0) == ""  # 0.3 shoulder widths
+    why = within_reach(last + np.array([140.0, 0.0]), last, 1, 200.0)
+    assert why == "wrist 0.70 shoulder widths from the last hand, 1 frames before"
+    assert within_reach(last + np.array([140.0, 0.0]), last, 2, 200.0) == ""  # reach 0.9
+    assert within_reach(last, None, 1, 200.0) == "no hand measured before"
+
+
+class _FakeHands:
+    """Stands in for a static MediaPipe Hands: finds ``hand`` (21, 2) px when given the crop
+    ``box`` (x0, y0, x1, y1) px of it, nothing otherwise; counts its calls."""
+
+    def __init__(self, hand: np.ndarray | None = None, box: tuple[int, ...] = (0, 0, 1, 1)):
+        self.hand, self.box, self.calls = hand, box, 0
+
+    def process(self, rgb: np.ndarray) -> SimpleNamespace:
+        self.calls += 1
+        x0, y0, x1, y1 = self.box
+        if self.hand is None or rgb.shape[:2] != (y1 - y0, x1 - x0):
+            return SimpleNamespace(multi_hand_landmarks=None)
+        norm = (self.hand - (x0, y0)) / (x1 - x0, y1 - y0)
+        points = [SimpleNamespace(x=x, y=y, z=0.0) for x, y in norm]
+        return SimpleNamespace(
+            multi_hand_landmarks=[SimpleNamespace(landmark=points)],
+            multi_hand_world_landmarks=[SimpleNamespace(landmark=points)],
+            multi_handedness=[SimpleNamespace(classification=[SimpleNamespace(score=0.7)])],
+        )
+
+    def close(self) -> None:
+        pass
+
+
+def test_the_redetection_looks_at_most_redetect_looks_times_a_refused_run() -> None:
+    """Cost bound (issue 10): a run of refused frames gets ``redetect_looks`` looks (two Hands
+    calls each when nothing is found); a hand the tracking finds starts a new run, a hand the
+    re-detection found does not."""
+    body, rgb, knuckles = body_at(960), np.zeros((1080, 1920, 3), np.uint8), np.full((3, 2), np.nan)
+    fake = _FakeHands()
+    redetect = Redetector(fake, SelectionParams(redetect_looks=3))
+    for _ in range(5):
+        assert redetect.look(rgb, knuckles, body, "right", 200.0) is None
+        redetect.measured(None)
+    assert fake.calls == redetect.calls == 6
+    redetect.measured(_hand_along(body, 0.0), redetected=True)
+    assert redetect.look(rgb, knuckles, body, "right", 200.0) is None and fake.calls == 6
+    redetect.measured(_hand_along(body, 0.0))
+    assert redetect.look(rgb, knuckles, body, "right", 200.0) is None and fake.calls == 8
+
+
+def test_the_redetection_takes_a_hand_that_continues_the_forearm() -> None:
+    """The hand found in the pose's hand region, half a forearm on past a lagging pose wrist,
+    is taken; with no palm length measured before, nothing is."""
+    body, rgb, knuckles = body_at(960), np.zeros((1080, 1920, 3), np.uint8), np.full((3, 2), np.nan)
+    wrist, elbow = body[BODY_INDEX["right_wrist"]], body[BODY_INDEX["right_elbow"]]
+    on = _hand_along(body, 0.5 * float(np.linalg.norm(wrist - elbow)))
+    box = reacquire_box(wrist, elbow, knuckles, (1920, 1080))
+    assert box is not None
+    redetect = Redetector(_FakeHands(on, box), SelectionParams())
+    assert redetect.look(rgb, knuckles, body, "right", 200.0) is None  # no palm known yet
+    redetect.measured(_hand_along(body, 0.0))
+    found = redetect.look(rgb, knuckles, body, "right", 200.0)
+    assert found is not None and np.allclose(found[0], on, atol=1.0) and found[2] == 0.7

@@ -15,7 +15,8 @@ import numpy as np
 
 from worker.pipeline.errors import BackendUnavailableError
 from worker.pipeline.pose.base import BODY_INDEX, J_BODY, J_HAND, Hand, PoseFrame, register
-from worker.pipeline.pose.forearm import ARM_FROM_HAND, arm_seen_by_hand, off_forearm
+from worker.pipeline.pose.forearm import ARM_FROM_HAND, REDETECTED, arm_seen_by_hand, off_forearm
+from worker.pipeline.pose.redetect import REDETECT_CONFIDENCE, Redetector
 from worker.pipeline.pose.selection import (
     PatientTrack,
     SelectionParams,
@@ -48,7 +49,11 @@ class MediaPipePoseEstimator:
         reacquire: when no acceptable hand was found, look again at once in a tight square
             derived from this frame's wrist, elbow and the pose's knuckle points, with palm
             detection forced (as Holistic derives its hand region from the pose); the search
-            square also grows ``widen_lost`` times while the hand stays lost.
+            square also grows ``widen_lost`` times while the hand stays lost. And when the
+            hand found is refused as slid down the forearm (``off_forearm``), look again there
+            and further on along the forearm, taking a hand only where it continues the
+            forearm (``continues_forearm``), at most ``selection.redetect_looks`` times in a
+            run of refused frames (``redetect``; ``selection.redetect`` turns this off).
         follow_hand: centre the next frame's search square on the hand found (a pose wrist
             stuck on a brace lags behind the hand); else on the pose wrist.
         max_num_hands: hands tracked at once (in the square or on the whole frame).
@@ -97,6 +102,8 @@ class MediaPipePoseEstimator:
         self._selection = selection or SelectionParams()
         self._pose = None
         self._hands = None
+        self._redetect: Redetector | None = None
+        self._redetect_calls = 0  # of closed re-detectors
         self._track: PatientTrack | None = None
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="hands") if concurrent else None
         self.reset()
@@ -117,6 +124,13 @@ class MediaPipePoseEstimator:
             self._still_hands = solutions.hands.Hands(
                 static_image_mode=True, model_complexity=1, max_num_hands=2, **self._options
             )
+        if self._reacquire and self._selection.redetect:
+            # Low confidence: under a bar or a block the palm scores low, and what is found is
+            # kept only where it continues the forearm (``continues_forearm``).
+            self._redetect = Redetector(solutions.hands.Hands(
+                static_image_mode=True, model_complexity=1, max_num_hands=2,
+                min_detection_confidence=REDETECT_CONFIDENCE,
+            ), self._selection)  # fmt: skip
         self._track = None
         self._crop = None
         self._lost = 0
@@ -124,10 +138,15 @@ class MediaPipePoseEstimator:
         self._held = 0
 
     def close(self) -> None:
-        for model in (self._pose, self._hands, self._still_hands):
+        self._redetect_calls = self.redetect_calls()
+        for model in (self._pose, self._hands, self._still_hands, self._redetect):
             if model is not None:
                 model.close()
-        self._pose = self._hands = self._still_hands = None
+        self._pose = self._hands = self._still_hands = self._redetect = None
+
+    def redetect_calls(self) -> int:
+        """Hands calls the re-detection after an off-forearm refusal made so far (benches)."""
+        return self._redetect_calls + (self._redetect.calls if self._redetect else 0)
 
     def __del__(self) -> None:
         if getattr(self, "_pool", None) is not None:
@@ -181,6 +200,15 @@ class MediaPipePoseEstimator:
         # behind a lagging pose wrist, sent the search onto the other person's hand).
         off = "" if found is None or by_track else off_forearm(found[0][0], body_image, hand,
                                                                 self._selection)  # fmt: skip
+        redetected = None
+        if off and self._redetect is not None:
+            knuckles = np.array([(lm[i].x * w, lm[i].y * h) for i in _MP_KNUCKLES[hand]])
+            redetected = self._redetect.look(rgb, knuckles, body_image, hand, width_px)
+            if redetected is not None:
+                found, off = redetected, ""
+        if self._redetect is not None:
+            kept = found is not None and not off
+            self._redetect.measured(found[0] if kept else None, redetected is not None)
         if found is None or off:
             note = off or ("no hand detected" if not hands.multi_hand_landmarks else
                            f"{hand} hand not found near the {hand} wrist")  # fmt: skip
@@ -200,6 +228,8 @@ class MediaPipePoseEstimator:
         seen = arm_seen_by_hand(vis, body_image, hand_image, score, hand, width_px,
                                 self._selection)  # fmt: skip
         note = ARM_FROM_HAND if (seen != vis).any() else ""
+        if redetected is not None:
+            note = f"{REDETECTED}; {note}" if note else REDETECTED
         return PoseFrame(body_world, body_image, seen, hand_world, hand_image, score, note)
 
     def _by_track_only(

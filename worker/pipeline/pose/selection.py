@@ -21,8 +21,9 @@ Once tracked, the hand keeps to the hand it followed (a hand moves less than ``m
 shoulder widths a frame; the pose wrist can jump onto a neighbour's hand), for at most
 ``hold_frames`` frames away from the pose wrist. A hand found whose wrist lies well behind the
 pose wrist (toward the elbow) is a hand model slid down the forearm and is refused with the reason
-(``forearm.off_forearm``); a hand found on the forearm vouches for a wrist and elbow the pose
-half sees (``forearm.arm_seen_by_hand``).
+(``forearm.off_forearm``), then looked for again where the pose puts it (what is found there
+guarded by ``forearm.continues_forearm``); a hand found on the forearm vouches for a wrist and
+elbow the pose half sees (``forearm.arm_seen_by_hand``).
 
 Following the chosen patient (``PatientView``): the models see a crop centred on the patient's
 seat, with every other person's head greyed out (MediaPipe's person detector keys on heads), and
@@ -50,7 +51,9 @@ class SelectionParams:
     (0.3-0.7 s) outlast the pose wrist's stay on the neighbour's hand in composite B (0.4 s).
     Chosen on the tuned composites A and B with the second person 5-12 frames ahead.
     ``max_behind`` (forearm lengths, not shoulder widths): see ``forearm.off_forearm``;
-    ``arm_from_hand``: see ``forearm.arm_seen_by_hand``.
+    ``arm_from_hand``: see ``forearm.arm_seen_by_hand``; ``redetect*`` (forearm lengths; the
+    palm as a ratio): see ``forearm.continues_forearm``; ``redetect_looks``: see
+    ``redetect.Redetector``.
     """
 
     min_visibility: float = 0.5
@@ -68,6 +71,11 @@ class SelectionParams:
     hold_frames: int = 10
     max_behind: float = 0.2
     arm_from_hand: bool = True
+    redetect: bool = True
+    redetect_ahead: float = 0.8
+    redetect_across: float = 0.15
+    redetect_palm: tuple[float, float] = (0.25, 1.5)
+    redetect_looks: int = 16
 
 
 class PatientTrack:
