@@ -119,15 +119,9 @@ RESTART_MIN_CONFIDENCE = 0.05
 # 29-36 ms/frame), the worst case (spread, then two restarts) took 1.95-1.98 s instead of
 # 3.67-3.93 s: 4.1-4.5 % of pose time instead of 9.5-9.8 %; two restarts 0.36-0.45 s.
 RESTART_COUNT = 2
-# Confident estimates got no restarts at first: on 758 tuning scenes (``bench_calibration_trust.py
-# --confident``) refusing a restart spread over RESTART_MAX_DEG there removed every fit over 4°
-# but cost 50 right ones (coverage 74 -> 67 %) and ~0.9 s per recording; no cut of fit IoU,
-# edge support or per-frame spread did better (2026-12-15). Re-measured once the restarts were
-# cheap (``kernels``; the same 758 scenes, all four restarts of the 478 trusted on confidence):
-# refusing where the first two settle over 1.0° away removes both fits over 4° (5.5°, 4.9°) but
-# 44 right ones (1.5°: the 4.9° one only, 27 right ones lost); replacing the estimate by the
-# restarts' median where they agree (within 0.3-1.0°) but sit 0.5-1.0° away removes neither
-# (the 5.5° one's restarts sit within 1.1° of it, on its wrong side) and can add a 7.2° error.
+# Confident estimates got no restarts at first (on 758 tuning scenes the check cost ~50 right
+# fits and ~0.9 s before the restarts were compiled; the restarts' median as the estimate fixed
+# nothing: git history of 2026-12-15 has the numbers).
 # Confident estimates now run the same two restarts (early stop included) as a check: one whose
 # restarts settle more than CONFIDENT_RESTART_MAX_DEG away is refused. Held-out blocks kept
 # letting in one fit trusted on confidence alone over 4° off (100360: 5.5°, 100520: 4.9°, 100600:
