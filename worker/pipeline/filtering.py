@@ -11,11 +11,12 @@ filtering is offline and zero-phase, per tracked segment of each keypoint series
    track), and every bridged frame is NaN again afterwards (never invented);
 3. a zero-phase Butterworth low-pass (``cutoff_hz``, ``scipy.signal.filtfilt``) everywhere;
 4. where the **2D** finger is static (its image keypoints, relative to the wrist, spread and
-   drift less than a few percent of the palm over ``still_window`` frames, ``still_frames``),
-   its 3D keypoints get a much lower cutoff (``still_cutoff_hz``), run on that still stretch
-   alone so no movement leaks in. The 2D evidence says nothing moved; what remains in 3D is
-   depth noise. Before 1, frames where the 3D finger sits in a second depth mode the image does
-   not see are replaced by the dominant mode (``filtering_modes``, ``mode_check``);
+   drift less than a few percent of the palm over ``still_window`` frames,
+   ``filtering_slow.still_frames``), its 3D keypoints get a much lower cutoff
+   (``still_cutoff_hz``), run on that still stretch alone so no movement leaks in. The 2D
+   evidence says nothing moved; what remains in 3D is depth noise. Before 1, frames where the
+   3D finger sits in a second depth mode the image does not see are replaced by the dominant
+   mode (``filtering_modes``, ``mode_check``);
 5. elsewhere, where the 2D finger (or body, ``filter_body``) would lose nothing visible at a
    lower cutoff, its 3D gets that cutoff (``slow_gate``, ``filtering_slow``): 6 Hz keeps a
    0.2 s closure's peak speed but passes depth noise all along a slow movement.
@@ -71,7 +72,7 @@ class FilterParams:
         still_tolerance: 2D stillness: every joint's SD over the window (relative to the
             wrist) at most this fraction of the palm length (wrist to middle MCP, in the image).
         still_drift: ... and its drift across the window at most this fraction, or
-            ``still_drift_px`` pixels where that is more (``still_frames``).
+            ``still_drift_px`` pixels where that is more (``filtering_slow.still_frames``).
         still_drift_px: see still_drift.
         still_bridge: holes of at most this many frames in a still stretch are closed: a real
             movement makes about ``still_window`` centred windows move, one 2D glitch only 1-2.
@@ -205,59 +206,6 @@ def settings_of(summary: Mapping[str, Any]) -> FilterParams:
     return UNFILTERED if not block else settings_from(block)
 
 
-def still_frames(
-    image: np.ndarray,
-    joints: tuple[int, ...],
-    window: int,
-    tol: float,
-    drift_tol: float,
-    drift_px: float,
-) -> np.ndarray:
-    """(T,) bool: the 2D finger is static around this frame.
-
-    Args:
-        image: (T, 21, 2) px hand keypoints (NaN where absent).
-        joints: the finger's joint indices; positions are taken relative to the wrist.
-        window: frames per judgement (odd).
-        tol: allowed SD of each joint over the window, a fraction of the palm length (wrist to
-            middle MCP); drift_tol: allowed drift (mean of the window's last third minus mean
-            of its first third), same unit: steady movement drifts before its SD grows;
-            drift_px: but never less than this many pixels: a small hand's 2D wanders by a
-            larger share of its size, a large hand's 2D resolves slow movement finely; nor
-            less than 4× the drift the recording's own 2D jitter gives (σ from second
-            differences of the positions, white jitter σ giving σ√6): a movement smaller than
-            the 2D noise cannot be seen in 2D anyway.
-
-    Judged on the window centred on each frame, not "any window holding it": a window that only
-    grazes a fast movement has a small SD, and would call the movement still.
-    """
-    T = len(image)
-    out = np.zeros(T, dtype=bool)
-    if window > T:
-        return out
-    rel = image[:, list(joints)] - image[:, :1]  # (T, J, 2)
-    palm = np.linalg.norm(image[:, 9] - image[:, 0], axis=-1)
-    win = np.lib.stride_tricks.sliding_window_view(rel, window, axis=0)  # (T-w+1, J, 2, w)
-    sd = np.sqrt(win.var(axis=-1).sum(axis=-1)).max(axis=-1)  # (T-w+1,) px
-    third = max(1, window // 3)
-    drift = win[..., -third:].mean(-1) - win[..., :third].mean(-1)  # (T-w+1, J, 2)
-    moved = np.linalg.norm(drift, axis=-1).max(axis=-1)  # px
-    size = np.median(np.lib.stride_tricks.sliding_window_view(palm, window), axis=-1)
-    half = window // 2
-    jitter = slow_mod.jitter_px(rel)
-    noise_drift = 4.0 * jitter * np.sqrt(2.0 / third) * np.sqrt(2.0)  # the norm of 2 axes
-    noise_sd = 4.0 * jitter * np.sqrt(2.0)
-    calm = (sd <= np.maximum(tol * size, noise_sd)) & (
-        moved <= np.maximum(drift_tol * size, max(drift_px, noise_drift))
-    )
-    out[half : T - half] = calm & (size > 0)  # NaN anywhere in a window compares False
-    # The first and last half window of a tracked stretch lie in its first and last window.
-    for a, b in segments(np.isfinite(rel).all(axis=(1, 2)), 0):
-        if b - a >= window:
-            out[a : a + half], out[b - half : b] = out[a + half], out[b - half - 1]
-    return out
-
-
 def smooth(
     x: np.ndarray,
     ok: np.ndarray,
@@ -331,8 +279,9 @@ def filter_hand(
             settle = checks.settling(image, ok, joints, params.settle_tolerance,
                                      params.settle_frames, params.settle_window)  # fmt: skip
             img = np.where(settle[:, None, None], np.nan, image)  # still once settled
-        still = close_holes(still_frames(img, joints, params.still_window, params.still_tolerance,
-                                         params.still_drift, params.still_drift_px),
+        still = close_holes(slow_mod.still_frames(img, joints, params.still_window,
+                                                  params.still_tolerance, params.still_drift,
+                                                  params.still_drift_px),
                             params.still_bridge)  # fmt: skip
         gates = None
         if params.slow_gate:  # before the mode check: it trusts the still stretches

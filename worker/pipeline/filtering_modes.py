@@ -5,7 +5,7 @@ bone's depth sign is ambiguous from one view, so a finger angle jumps (e.g. 70°
 back, for one frame or for dozens. A Hampel window of 7 frames cannot reject a mode that lasts
 longer than 3, and a low-pass only averages the two modes.
 
-On each stretch where the finger's 2D is still (``filtering.still_frames``), the finger's 3D
+On each stretch where the finger's 2D is still (``filtering_slow.still_frames``), the finger's 3D
 shape should be constant. ``reject_modes`` finds the stretch's dominant 3D shape (the frame
 with the most frames near it), and every frame whose 3D shape is far from it while its 2D shape
 is not (the image says the finger did not move) is replaced by the dominant shape, interpolated

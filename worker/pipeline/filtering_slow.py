@@ -1,4 +1,5 @@
-"""Slow movement: a lower cutoff where the 2D says it loses nothing (issue 14, ``filtering``).
+"""Slow movement: a lower cutoff where the 2D says it loses nothing (issue 14, ``filtering``),
+and where the 2D finger is still at all (``still_frames``).
 
 The 6 Hz low-pass keeps a 0.2 s finger closure's peak speed, and so passes the depth noise in
 the 3-6 Hz band wherever the finger is not still in 2D: on a slow flexion (30° in 2-4 s) that
@@ -45,6 +46,59 @@ def jitter_px(rel: np.ndarray) -> float:
     if not d2.size:
         return 0.0
     return 1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / np.sqrt(6)
+
+
+def still_frames(
+    image: np.ndarray,
+    joints: tuple[int, ...],
+    window: int,
+    tol: float,
+    drift_tol: float,
+    drift_px: float,
+) -> np.ndarray:
+    """(T,) bool: the 2D finger is static around this frame.
+
+    Args:
+        image: (T, 21, 2) px hand keypoints (NaN where absent).
+        joints: the finger's joint indices; positions are taken relative to the wrist.
+        window: frames per judgement (odd).
+        tol: allowed SD of each joint over the window, a fraction of the palm length (wrist to
+            middle MCP); drift_tol: allowed drift (mean of the window's last third minus mean
+            of its first third), same unit: steady movement drifts before its SD grows;
+            drift_px: but never less than this many pixels: a small hand's 2D wanders by a
+            larger share of its size, a large hand's 2D resolves slow movement finely; nor
+            less than 4× the drift the recording's own 2D jitter gives (σ from second
+            differences of the positions, white jitter σ giving σ√6): a movement smaller than
+            the 2D noise cannot be seen in 2D anyway.
+
+    Judged on the window centred on each frame, not "any window holding it": a window that only
+    grazes a fast movement has a small SD, and would call the movement still.
+    """
+    T = len(image)
+    out = np.zeros(T, dtype=bool)
+    if window > T:
+        return out
+    rel = image[:, list(joints)] - image[:, :1]  # (T, J, 2)
+    palm = np.linalg.norm(image[:, 9] - image[:, 0], axis=-1)
+    win = np.lib.stride_tricks.sliding_window_view(rel, window, axis=0)  # (T-w+1, J, 2, w)
+    sd = np.sqrt(win.var(axis=-1).sum(axis=-1)).max(axis=-1)  # (T-w+1,) px
+    third = max(1, window // 3)
+    drift = win[..., -third:].mean(-1) - win[..., :third].mean(-1)  # (T-w+1, J, 2)
+    moved = np.linalg.norm(drift, axis=-1).max(axis=-1)  # px
+    size = np.median(np.lib.stride_tricks.sliding_window_view(palm, window), axis=-1)
+    half = window // 2
+    jitter = jitter_px(rel)
+    noise_drift = 4.0 * jitter * np.sqrt(2.0 / third) * np.sqrt(2.0)  # the norm of 2 axes
+    noise_sd = 4.0 * jitter * np.sqrt(2.0)
+    calm = (sd <= np.maximum(tol * size, noise_sd)) & (
+        moved <= np.maximum(drift_tol * size, max(drift_px, noise_drift))
+    )
+    out[half : T - half] = calm & (size > 0)  # NaN anywhere in a window compares False
+    # The first and last half window of a tracked stretch lie in its first and last window.
+    for a, b in segments(np.isfinite(rel).all(axis=(1, 2)), 0):
+        if b - a >= window:
+            out[a : a + half], out[b - half : b] = out[a + half], out[b - half - 1]
+    return out
 
 
 def kept(
@@ -110,7 +164,7 @@ def finger_gates(
 
     Args:
         image: (T, 21, 2) px; joints: the finger's joint indices; ok: (T,) bool frames used;
-        still: (T,) bool, the finger's still frames (``filtering.still_frames``); fs: Hz.
+        still: (T,) bool, the finger's still frames (``still_frames``); fs: Hz.
 
     Returns:
         still (T,) bool less the frames whose 2D its still low-pass would bend by more than
