@@ -16,7 +16,7 @@ import numpy as np
 from worker.pipeline.errors import BackendUnavailableError
 from worker.pipeline.pose.base import BODY_INDEX, J_BODY, J_HAND, Hand, PoseFrame, register
 from worker.pipeline.pose.forearm import ARM_FROM_HAND, REDETECTED, arm_seen_by_hand, off_forearm
-from worker.pipeline.pose.redetect import REDETECT_CONFIDENCE, Redetector
+from worker.pipeline.pose.redetect import REDETECT_CONFIDENCE, Redetector, hands_found
 from worker.pipeline.pose.selection import (
     PatientTrack,
     SelectionParams,
@@ -202,7 +202,7 @@ class MediaPipePoseEstimator:
                                                                 self._selection)  # fmt: skip
         redetected = None
         if off and self._redetect is not None:
-            knuckles = np.array([(lm[i].x * w, lm[i].y * h) for i in _MP_KNUCKLES[hand]])
+            knuckles = _knuckles(lm, hand, w, h)
             redetected = self._redetect.look(rgb, knuckles, body_image, hand, width_px)
             if redetected is not None:
                 found, off = redetected, ""
@@ -272,24 +272,17 @@ class MediaPipePoseEstimator:
     ) -> tuple[np.ndarray, np.ndarray, float] | None:
         """The tested hand among a Hands result on ``crop`` (x0, y0, width, height) px:
         (image (21, 2) px, hand-local world (21, 3) m, score), or None."""
-        detected = hands.multi_hand_landmarks or []
-        if not detected:
+        found = hands_found(hands, *crop)
+        if not found:
             return None
-        x0, y0, cw, ch = crop
-        image = [np.array([(x0 + p.x * cw, y0 + p.y * ch) for p in d.landmark]) for d in detected]
         assert self._track is not None
         idx = pick_tested_hand(
-            np.array([im[0] for im in image]), body_image, vis, hand,
+            np.array([f[0][0] for f in found]), body_image, vis, hand,
             self._track.width_px or 1.0, self._selection,
-            hand_mcps=np.array([im[9] for im in image]),
+            hand_mcps=np.array([f[0][9] for f in found]),
             previous=self._prev_hand if self._held < self._selection.hold_frames else None,
         )  # fmt: skip
-        if idx is None:
-            return None
-        hw = hands.multi_hand_world_landmarks[idx].landmark
-        local = np.array([(p.x, p.y, p.z) for p in hw])
-        score = float(hands.multi_handedness[idx].classification[0].score)
-        return image[idx], local, score
+        return None if idx is None else found[idx]
 
     def _reacquire_hand(
         self, rgb: np.ndarray, lm: Any, body_image: np.ndarray, vis: np.ndarray, hand: Hand
@@ -298,7 +291,7 @@ class MediaPipePoseEstimator:
         h, w = rgb.shape[:2]
         if vis[BODY_INDEX[f"{hand}_wrist"]] < self._selection.min_visibility * 0.6:
             return None
-        knuckles = np.array([(lm[i].x * w, lm[i].y * h) for i in _MP_KNUCKLES[hand]])
+        knuckles = _knuckles(lm, hand, w, h)
         box = reacquire_box(
             body_image[BODY_INDEX[f"{hand}_wrist"]], body_image[BODY_INDEX[f"{hand}_elbow"]],
             knuckles, (w, h),
@@ -308,6 +301,11 @@ class MediaPipePoseEstimator:
         x0, y0, x1, y1 = box
         result = self._still_hands.process(np.ascontiguousarray(rgb[y0:y1, x0:x1]))
         return self._tested_hand(result, (x0, y0, x1 - x0, y1 - y0), body_image, vis, hand)
+
+
+def _knuckles(lm: Any, hand: Hand, w: int, h: int) -> np.ndarray:
+    """(3, 2) px: the pose's pinky, index and thumb points of ``hand`` (MediaPipe landmarks)."""
+    return np.array([(lm[i].x * w, lm[i].y * h) for i in _MP_KNUCKLES[hand]])
 
 
 @register("mediapipe")

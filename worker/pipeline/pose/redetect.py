@@ -32,6 +32,18 @@ REDETECT_CONFIDENCE = 0.2
 Found = tuple[np.ndarray, np.ndarray, float]  # image (21, 2) px, hand-local (21, 3) m, score
 
 
+def hands_found(result: Any, x0: int, y0: int, cw: int, ch: int) -> list[Found]:
+    """Each hand of a MediaPipe Hands ``result`` on the crop at (x0, y0) px, (cw, ch) px in size:
+    (image (21, 2) px in the whole frame, hand-local world (21, 3) m, handedness score)."""
+    out: list[Found] = []
+    for i, d in enumerate(result.multi_hand_landmarks or []):
+        image = np.array([(x0 + p.x * cw, y0 + p.y * ch) for p in d.landmark])
+        world = result.multi_hand_world_landmarks[i].landmark
+        score = float(result.multi_handedness[i].classification[0].score)
+        out.append((image, np.array([(p.x, p.y, p.z) for p in world]), score))
+    return out
+
+
 class Redetector:
     """The re-detection's state for one clip: the Hands model, the hand's recent palm length,
     the last hand measured, and the looks spent on the current run of refused frames.
@@ -116,19 +128,7 @@ class Redetector:
         result = self._hands.process(np.ascontiguousarray(rgb[y0:y1, x0:x1]))
         wrist = body_image[BODY_INDEX[f"{hand}_wrist"]]
         last, since = self._last or (None, 0)
-        best: tuple[float, np.ndarray, int] | None = None
-        for i, d in enumerate(result.multi_hand_landmarks or []):
-            image = np.array([(x0 + p.x * (x1 - x0), y0 + p.y * (y1 - y0)) for p in d.landmark])
-            if continues_forearm(image, body_image, hand, self.palm_px, self._params):
-                continue
-            if within_reach(image[0], last, since + 1, width_px, self._params):
-                continue
-            gap = float(np.linalg.norm(image[0] - wrist))
-            if best is None or gap < best[0]:
-                best = (gap, image, i)
-        if best is None:
-            return None
-        _, image, i = best
-        hw = result.multi_hand_world_landmarks[i].landmark
-        score = float(result.multi_handedness[i].classification[0].score)
-        return image, np.array([(p.x, p.y, p.z) for p in hw]), score
+        kept = [f for f in hands_found(result, x0, y0, x1 - x0, y1 - y0)
+                if not continues_forearm(f[0], body_image, hand, self.palm_px, self._params)
+                and not within_reach(f[0][0], last, since + 1, width_px, self._params)]  # fmt: skip
+        return min(kept, key=lambda f: float(np.linalg.norm(f[0][0] - wrist)), default=None)
